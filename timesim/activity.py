@@ -22,10 +22,10 @@ def _bracket_and_bisect(F, w_ref: np.ndarray, x: np.ndarray, what: str,
                         pole=None) -> np.ndarray:
     """Root of F(w) (vectorised over points) nearest to w_ref; raises if none."""
     grid = _SCAN[:, None] * w_ref[None, :]
-    vals = np.array([F(w) for w in grid])
+    vals = F(grid)
     change = np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0
     if pole is not None:  # a sign change through a pole of F is not a root
-        pv = np.array([pole(w) for w in grid])
+        pv = pole(grid)
         change &= np.sign(pv[:-1]) == np.sign(pv[1:])
     dist = np.abs(np.log(_SCAN[:-1] * _SCAN[1:]) / 2)[:, None] * np.ones_like(vals[:-1])
     dist[~change] = np.inf

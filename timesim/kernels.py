@@ -107,8 +107,16 @@ def _fill_g(omega, c, r, scale, dscale, out):
 
 @jit
 def _fill_g_at(omega, c, r, scale, dscale, out):
-    for n in range(scale.size):
-        out[n] = _g_point(omega[n], n, c, r, scale, dscale)
+    for i in range(omega.shape[0]):
+        for n in range(scale.size):
+            out[i, n] = _g_point(omega[i, n], n, c, r, scale, dscale)
+
+
+@jit
+def _fill_z_at(omega, K, xi, C, c, r, scale, dscale, out):
+    for i in range(omega.shape[0]):
+        for n in range(K.size):
+            out[i, n] = _z_point(omega[i, n], n, K, xi, C, c, r, scale, dscale)
 
 
 @jit
@@ -127,10 +135,20 @@ def kernel_response(terms: KernelTerms, omega) -> np.ndarray:
 
 
 def kernel_response_at(terms: KernelTerms, omega) -> np.ndarray:
-    """g~(x_n, omega_n) (1/s^3): one frequency per point, shape (M,)."""
-    omega = np.broadcast_to(np.asarray(omega, float), terms.scale.shape).copy()
-    out = np.empty(omega.size, complex)
-    _fill_g_at(omega, terms.c, terms.r, terms.scale, terms.dscale, out)
+    """g~(x_n, omega[..., n]) (1/s^3): frequencies per point, omega of shape (M,) or (k, M)."""
+    w = np.asarray(omega, float)
+    shape = np.broadcast_shapes(w.shape, terms.scale.shape)
+    w2 = np.ascontiguousarray(np.broadcast_to(w, shape).reshape(-1, terms.scale.size))
+    out = np.empty(w2.shape, complex)
+    _fill_g_at(w2, terms.c, terms.r, terms.scale, terms.dscale, out)
+    return out.reshape(shape)
+
+
+def impedance_at(K, xi, C, terms: KernelTerms, omega) -> np.ndarray:
+    """Z(x_n, omega[i, n]) (1/s^2) for per-point frequencies omega of shape (k, M)."""
+    w2 = np.ascontiguousarray(np.asarray(omega, float).reshape(-1, K.size))
+    out = np.empty(w2.shape, complex)
+    _fill_z_at(w2, K, xi, C, terms.c, terms.r, terms.scale, terms.dscale, out)
     return out
 
 

@@ -1,0 +1,99 @@
+"""Frequency-domain solver against independent routes: dense state space and Lyapunov."""
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from timesim.freqdomain import (mean_square_height, stability_criterion, tone_response,
+                                transfer_function)
+from timesim.noise import noise_spectrum
+from timesim.params import TWO_PI, NoiseSpec
+from timesim.statespace import jacobian, layout, state_scaling
+
+from conftest import KERNELS
+
+
+@pytest.mark.parametrize("variant", ["standard", "talmadge"])
+@pytest.mark.parametrize("kernel", list(KERNELS))
+def test_transfer_matches_state_space(model_factory, kernel, variant):
+    m = model_factory(kernel=kernel, variant=variant)
+    J, b, c = jacobian(m)
+    T = state_scaling(m)  # solve the scaled system for accuracy; J has entries ~1e11
+    Js, bs = J / T[:, None] * T[None, :], b / T
+    w = np.geomspace(30.0, 3e5, 60)
+    tf = transfer_function(m, w)
+    lay = layout(m)
+    for i, wi in enumerate(w):
+        y = np.linalg.solve(1j * wi * np.eye(J.shape[0]) - Js, bs)
+        h_ss = y[lay.h] * T[lay.h]
+        rel = np.abs(tf.h[i] - h_ss) / np.abs(h_ss)
+        assert rel.max() < 1e-8, (wi, rel.max())
+        assert abs(tf.ow[i] - y[1] * T[1]) < 1e-8 * abs(y[1] * T[1])
+
+
+def lyapunov_mean_square(m, spectrum):
+    """<h_n^2> from the stationary covariance of the state augmented with the noise filter."""
+    J, b, _ = jacobian(m)
+    A, B, C, D = spectrum.state_space()
+    n, nf = J.shape[0], A.shape[0]
+    Ja = np.zeros((n + nf, n + nf))
+    Ja[:n, :n], Ja[:n, n:], Ja[n:, n:] = J, np.outer(b, C), A
+    ba = np.concatenate([b * D, B])
+    T = np.concatenate([state_scaling(m), np.ones(nf)])
+    Js, bs = Ja / T[:, None] * T[None, :], ba / T
+    P = sla.solve_continuous_lyapunov(Js, -np.outer(bs, bs) * spectrum.sigma ** 2)
+    h = layout(m).h
+    return np.diag(P)[h] * T[h] ** 2
+
+
+CASES = [("zero_derivative", 'type = "none"'), ("zero_derivative", 'type = "cancel"\nf = 0.9'),
+         ("derivative", 'type = "cancel"\nf = 0.99'), ("piecewise", 'type = "cancel"\nf = 0.5')]
+
+
+@pytest.mark.parametrize("color", ["white", "pink", "blue"])
+@pytest.mark.parametrize("kernel, activity", CASES)
+def test_mean_square_matches_lyapunov(model_factory, kernel, activity, color):
+    m = model_factory(N=30, kernel=kernel, activity=activity)
+    spectrum = noise_spectrum(NoiseSpec(color=color, level=1e-3))
+    tol = 1e-4
+    ms = mean_square_height(m, spectrum, tol=tol)
+    ref = lyapunov_mean_square(m, spectrum)
+    assert ms.rel_error.max() <= tol
+    # the quadrature's stated accuracy is tol; the Lyapunov solve is ~1e-10
+    assert np.max(np.abs(ms.value / ref - 1)) <= tol
+
+
+def test_mean_square_scales_with_level_squared(model_factory):
+    m = model_factory(N=30, kernel="zero_derivative", activity='type = "none"')
+    a = mean_square_height(m, noise_spectrum(NoiseSpec(level=1e-3))).value
+    b = mean_square_height(m, noise_spectrum(NoiseSpec(level=3e-3))).value
+    assert np.allclose(b, 9 * a, rtol=1e-12)
+
+
+def test_unstable_model_is_refused(model_factory):
+    m = model_factory(N=30, kernel="exponential", activity='type = "cancel"\nf = 0.99')
+    with pytest.raises(ValueError, match="unstable"):
+        mean_square_height(m, noise_spectrum(NoiseSpec()))
+
+
+def test_tone_response_peaks_at_the_place(model_factory):
+    m = model_factory(N=200, kernel="zero_derivative", activity='type = "none"')
+    for f_hz in (300.0, 2000.0):
+        r = tone_response(m, f_hz, level_db_spl=60.0)
+        x_peak = r.x[np.argmax(r.amplitude)]
+        x_place = np.log(m.config.model.w0 / (TWO_PI * f_hz)) / m.config.model.k
+        assert abs(x_peak - x_place) < 0.1 * m.config.model.L
+        H = transfer_function(m, TWO_PI * f_hz).h[0]
+        assert np.allclose(r.amplitude, np.sqrt(2) * 20e-6 * 1e3 * np.abs(H), rtol=1e-12)
+        assert np.all(np.diff(r.phase[: np.argmax(r.amplitude)]) < 0)  # travelling wave lag
+
+
+@pytest.mark.parametrize("kernel, predicted", [("exponential", True), ("zero_derivative", False),
+                                               ("derivative", False)])
+def test_stability_criterion_agrees_with_eigenvalues(model_factory, kernel, predicted):
+    m = model_factory(N=60, kernel=kernel, activity='type = "cancel"\nf = 0.99')
+    unstable, w_worst = stability_criterion(m)
+    assert unstable.any() == predicted
+    lam = np.linalg.eigvals(jacobian(m)[0])
+    ext = lam[(lam.imag > 0) & (lam.imag < m.w_res_last)]
+    assert (ext.real.max() > 0) == predicted
+    assert np.all(np.isnan(w_worst[~unstable]))

@@ -1,0 +1,151 @@
+"""Numba kernels of the frequency-domain solver (plain arrays; no validation, no I/O).
+
+Per frequency w the unknowns are the pressures p_0..p_{N-1} (p_N = 0):
+
+    OW row (scaled by a_bm / (sigma_ow a_ow w_ow^2)):
+        (Z_ow - w^2 / (sigma_ow a_ow)) p_0 - Z_ow p_1 = w^2 G_me P_ec / (sigma_ow a_ow),
+        Z_ow = w_ow^2 - w^2 + i xi_ow w;
+    BM rows n = 1..N-1:
+        a_bm p_{n-1} + (-2 a_bm + w^2 / (sigma_bm Z_n)) p_n + a_bm p_{n+1} = 0.
+
+The OW row follows from sigma_ow Z_ow d = p_0 + G_me P_ec and the fluid condition
+-w^2 d = a_ow (p_1 - p_0); then h_n = p_n / (sigma_bm Z_n), d = (p_0 + G_me P_ec)/(sigma_ow Z_ow).
+The system is solved by Gaussian elimination with partial pivoting (LAPACK gtsv's
+algorithm): it is not diagonally dominant where w^2/(sigma Z) is large.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import prange
+
+from ._jit import jit, jit_parallel
+from .kernels import _z_point
+from .noise import _filter_gain2
+
+
+class FreqArgs(NamedTuple):
+    K: np.ndarray
+    xi: np.ndarray
+    C: np.ndarray
+    c: np.ndarray
+    r: np.ndarray
+    scale: np.ndarray
+    dscale: np.ndarray
+    mech: np.ndarray  # a_bm, sigma_bm, a_ow, sigma_ow, xi_ow, w_ow, G_me
+
+
+@jit
+def _assemble(w, args, lower, diag, upper, rhs, z):
+    """Fill the tridiagonal system at frequency w (P_ec = 1 Pa); z receives Z_n."""
+    a, sig, a_ow, sig_ow, xi_ow, w_ow, G = (args.mech[0], args.mech[1], args.mech[2],
+                                            args.mech[3], args.mech[4], args.mech[5],
+                                            args.mech[6])
+    N = args.K.size + 1
+    z_ow = w_ow * w_ow - w * w + 1j * xi_ow * w
+    s0 = a / (sig_ow * a_ow * w_ow * w_ow)
+    diag[0] = s0 * (z_ow - w * w / (sig_ow * a_ow))
+    upper[0] = -s0 * z_ow
+    rhs[0] = s0 * w * w * G / (sig_ow * a_ow)
+    for n in range(1, N):
+        zn = _z_point(w, n - 1, args.K, args.xi, args.C, args.c, args.r, args.scale,
+                      args.dscale)
+        z[n - 1] = zn
+        lower[n - 1] = a
+        diag[n] = -2.0 * a + w * w / (sig * zn)
+        if n < N - 1:
+            upper[n] = a
+        rhs[n] = 0.0
+    return z_ow
+
+
+@jit
+def _solve_tridiagonal(lower, diag, upper, rhs, du2):
+    """Solve in place (solution in rhs) with partial pivoting; all arrays are destroyed."""
+    n = diag.size
+    for k in range(n - 1):
+        du2[k] = 0.0
+        if abs(diag[k]) >= abs(lower[k]):
+            m = lower[k] / diag[k]
+            diag[k + 1] -= m * upper[k]
+            rhs[k + 1] -= m * rhs[k]
+        else:
+            m = diag[k] / lower[k]
+            diag[k] = lower[k]
+            t = diag[k + 1]
+            diag[k + 1] = upper[k] - m * t
+            if k < n - 2:
+                du2[k] = upper[k + 1]
+                upper[k + 1] = -m * upper[k + 1]
+            upper[k] = t
+            t = rhs[k]
+            rhs[k] = rhs[k + 1]
+            rhs[k + 1] = t - m * rhs[k + 1]
+    rhs[n - 1] /= diag[n - 1]
+    if n > 1:
+        rhs[n - 2] = (rhs[n - 2] - upper[n - 2] * rhs[n - 1]) / diag[n - 2]
+    for k in range(n - 3, -1, -1):
+        rhs[k] = (rhs[k] - upper[k] * rhs[k + 1] - du2[k] * rhs[k + 2]) / diag[k]
+
+
+@jit
+def _solve_at(w, args, lower, diag, upper, rhs, du2, z):
+    """Pressures (in rhs) and Z_n (in z) at w; returns d_ow per Pa of P_ec."""
+    z_ow = _assemble(w, args, lower, diag, upper, rhs, z)
+    _solve_tridiagonal(lower, diag, upper, rhs, du2)
+    return (rhs[0] + args.mech[6]) / (args.mech[3] * z_ow)
+
+
+@jit_parallel
+def transfer(omega, args, h_out, ow_out):
+    """h_n / P_ec (m/Pa) into h_out (n_w, M) and d_ow / P_ec into ow_out (n_w,)."""
+    N = args.K.size + 1
+    sig = args.mech[1]
+    for i in prange(omega.size):
+        lower = np.empty(N - 1, np.complex128)
+        diag = np.empty(N, np.complex128)
+        upper = np.empty(N - 1, np.complex128)
+        rhs = np.empty(N, np.complex128)
+        du2 = np.empty(N, np.complex128)
+        z = np.empty(N - 1, np.complex128)
+        ow_out[i] = _solve_at(omega[i], args, lower, diag, upper, rhs, du2, z)
+        for n in range(N - 1):
+            h_out[i, n] = rhs[n + 1] / (sig * z[n])
+
+
+@jit_parallel
+def panel_sums(a, b, inv, rule, args, zeros, poles, gain2, k_out, g_out):
+    """Per panel [a_p, b_p]: Kronrod and Gauss sums of |F(iw)|^2 |H_n(w)|^2 dw.
+
+    rule (3, 15): nodes in [-1, 1], Kronrod weights, Gauss weights (0 off the Gauss
+    nodes). With inv > 0 the panel variable is t and w = inv / t (dw = inv dt / t^2),
+    for the tail [inv, inf). k_out, g_out have shape (n_panels, M).
+    """
+    N = args.K.size + 1
+    sig = args.mech[1]
+    for p in prange(a.size):
+        lower = np.empty(N - 1, np.complex128)
+        diag = np.empty(N, np.complex128)
+        upper = np.empty(N - 1, np.complex128)
+        rhs = np.empty(N, np.complex128)
+        du2 = np.empty(N, np.complex128)
+        z = np.empty(N - 1, np.complex128)
+        half = 0.5 * (b[p] - a[p])
+        mid = 0.5 * (b[p] + a[p])
+        for n in range(N - 1):
+            k_out[p, n] = 0.0
+            g_out[p, n] = 0.0
+        for j in range(rule.shape[1]):
+            w = mid + half * rule[0, j]
+            s = half
+            if inv > 0:
+                s *= inv / (w * w)
+                w = inv / w
+            _solve_at(w, args, lower, diag, upper, rhs, du2, z)
+            s *= _filter_gain2(w, zeros, poles, gain2)
+            for n in range(N - 1):
+                hn = rhs[n + 1] / (sig * z[n])
+                v = s * (hn.real * hn.real + hn.imag * hn.imag)
+                k_out[p, n] += rule[1, j] * v
+                g_out[p, n] += rule[2, j] * v
