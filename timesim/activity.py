@@ -59,20 +59,21 @@ def resonance_frequency(K, C, terms: KernelTerms, x) -> np.ndarray:
     return _bracket_and_bisect(F, np.sqrt(K), x, "resonance (Re Z = 0)")
 
 
-def cancelling_activity(K, xi, terms: KernelTerms, x, f: float,
+def cancelling_activity(K, xi, terms: KernelTerms, x, f,
                         resonance: str = "self_consistent"):
     """C_100f(x) and the resonance w_res (rad/s) it produces.
 
-    Returns ``(C, w_res)``; C cancels the fraction f of the local friction xi at w_res.
+    Returns ``(C, w_res)``; C cancels the fraction f (scalar or one per point) of
+    the local friction xi at w_res.
     """
-    K, xi = np.asarray(K, float), np.asarray(xi, float)
+    K, xi, f = np.asarray(K, float), np.asarray(xi, float), np.asarray(f, float)
 
     def C_at(w):
         g = kernel_response_at(terms, w)
         with np.errstate(divide="ignore", invalid="ignore"):
             return -f * xi * w / g.imag, g
 
-    if f == 0:
+    if np.all(f == 0):
         return np.zeros_like(K), np.sqrt(K)
     if resonance == "passive":
         C = _finite_or_raise(C_at(np.sqrt(K))[0], x)
