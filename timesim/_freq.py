@@ -5,13 +5,15 @@ Per frequency w the unknowns are the pressures p_0..p_{N-1} (p_N = 0):
     OW row (scaled by a_bm / (sigma_ow a_ow w_ow^2)):
         (Z_ow - w^2 / (sigma_ow a_ow)) p_0 - Z_ow p_1 = w^2 G_me P_ec / (sigma_ow a_ow),
         Z_ow = w_ow^2 - w^2 + i xi_ow w;
-    BM rows n = 1..N-1:
-        a_bm p_{n-1} + (-2 a_bm + w^2 / (sigma_bm Z_n)) p_n + a_bm p_{n+1} = 0.
+    BM rows n = 1..N-1 (multiplied by sigma_bm Z_n, so that the entries have no poles):
+        a_bm sigma_bm Z_n (p_{n-1} + p_{n+1}) + (w^2 - 2 a_bm sigma_bm Z_n) p_n = 0.
 
 The OW row follows from sigma_ow Z_ow d = p_0 + G_me P_ec and the fluid condition
 -w^2 d = a_ow (p_1 - p_0); then h_n = p_n / (sigma_bm Z_n), d = (p_0 + G_me P_ec)/(sigma_ow Z_ow).
 The system is solved by Gaussian elimination with partial pivoting (LAPACK gtsv's
-algorithm): it is not diagonally dominant where w^2/(sigma Z) is large.
+algorithm): it is not diagonally dominant near the resonances.
+Its determinant vanishes exactly at w = -i lambda for the eigenvalues lambda of J,
+which ``newton_roots`` uses to find them in O(N) per evaluation.
 """
 from __future__ import annotations
 
@@ -52,12 +54,20 @@ def _assemble(w, args, lower, diag, upper, rhs, z):
         zn = _z_point(w, n - 1, args.K, args.xi, args.C, args.c, args.r, args.scale,
                       args.dscale)
         z[n - 1] = zn
-        lower[n - 1] = a
-        diag[n] = -2.0 * a + w * w / (sig * zn)
+        off = a * sig * zn
+        lower[n - 1] = off
+        diag[n] = w * w - 2.0 * off
         if n < N - 1:
-            upper[n] = a
+            upper[n] = off
         rhs[n] = 0.0
     return z_ow
+
+
+@jit(inline="always")
+def _inv(z):
+    """1 / z in real arithmetic (numba's complex division is slow)."""
+    d = z.real * z.real + z.imag * z.imag
+    return complex(z.real / d, -z.imag / d)
 
 
 @jit
@@ -66,12 +76,12 @@ def _solve_tridiagonal(lower, diag, upper, rhs, du2):
     n = diag.size
     for k in range(n - 1):
         du2[k] = 0.0
-        if abs(diag[k]) >= abs(lower[k]):
-            m = lower[k] / diag[k]
+        if abs(diag[k].real) + abs(diag[k].imag) >= abs(lower[k].real) + abs(lower[k].imag):
+            m = lower[k] * _inv(diag[k])
             diag[k + 1] -= m * upper[k]
             rhs[k + 1] -= m * rhs[k]
         else:
-            m = diag[k] / lower[k]
+            m = diag[k] * _inv(lower[k])
             diag[k] = lower[k]
             t = diag[k + 1]
             diag[k + 1] = upper[k] - m * t
@@ -82,11 +92,11 @@ def _solve_tridiagonal(lower, diag, upper, rhs, du2):
             t = rhs[k]
             rhs[k] = rhs[k + 1]
             rhs[k + 1] = t - m * rhs[k + 1]
-    rhs[n - 1] /= diag[n - 1]
+    rhs[n - 1] *= _inv(diag[n - 1])
     if n > 1:
-        rhs[n - 2] = (rhs[n - 2] - upper[n - 2] * rhs[n - 1]) / diag[n - 2]
+        rhs[n - 2] = (rhs[n - 2] - upper[n - 2] * rhs[n - 1]) * _inv(diag[n - 2])
     for k in range(n - 3, -1, -1):
-        rhs[k] = (rhs[k] - upper[k] * rhs[k + 1] - du2[k] * rhs[k + 2]) / diag[k]
+        rhs[k] = (rhs[k] - upper[k] * rhs[k + 1] - du2[k] * rhs[k + 2]) * _inv(diag[k])
 
 
 @jit
@@ -111,7 +121,7 @@ def transfer(omega, args, h_out, ow_out):
         z = np.empty(N - 1, np.complex128)
         ow_out[i] = _solve_at(omega[i], args, lower, diag, upper, rhs, du2, z)
         for n in range(N - 1):
-            h_out[i, n] = rhs[n + 1] / (sig * z[n])
+            h_out[i, n] = rhs[n + 1] * _inv(sig * z[n])
 
 
 @jit_parallel
@@ -145,7 +155,66 @@ def panel_sums(a, b, inv, rule, args, zeros, poles, gain2, k_out, g_out):
             _solve_at(w, args, lower, diag, upper, rhs, du2, z)
             s *= _filter_gain2(w, zeros, poles, gain2)
             for n in range(N - 1):
-                hn = rhs[n + 1] / (sig * z[n])
+                hn = rhs[n + 1] * _inv(sig * z[n])
                 v = s * (hn.real * hn.real + hn.imag * hn.imag)
                 k_out[p, n] += rule[1, j] * v
                 g_out[p, n] += rule[2, j] * v
+
+
+@jit
+def _log_det(w, args, lower, diag, upper, rhs, z):
+    """log det of the system at complex w as (real log of scale factors, complex
+    remainder): three-term recurrence theta_k = d_k theta_{k-1} - l_{k-1} u_{k-1}
+    theta_{k-2}, renormalised by |theta_k| at every row (no pivots, no overflow)."""
+    _assemble(w, args, lower, diag, upper, rhs, z)
+    prev, cur = 1.0 + 0j, diag[0]
+    log_scale = 0.0
+    for n in range(1, diag.size):
+        nxt = diag[n] * cur - lower[n - 1] * upper[n - 1] * prev
+        a = abs(nxt)
+        if a == 0.0:
+            return log_scale, 0j
+        prev, cur = cur / a, nxt / a
+        log_scale += np.log(a)
+    return log_scale, cur
+
+
+@jit_parallel
+def newton_roots(w0, step_cap, known, args, tol, max_iter, out, converged):
+    """Newton on f = det of the scaled frequency-domain system from each complex w0[i]:
+    step = -f / f' with f' a central difference over +-eps = 1e-7 |w|, evaluated as
+    ratios f(w +- eps) / f(w) from log det (valid also within eps of the root). Steps
+    are capped at step_cap[i] (rad/s) so that each start stays with its nearest root.
+    Roots in ``known`` (and their mirrors -conj(w)) are deflated: Newton then runs on
+    f / prod (w - w_k), whose roots are the ones not yet known."""
+    N = args.K.size + 1
+    for i in prange(w0.size):
+        lower = np.empty(N - 1, np.complex128)
+        diag = np.empty(N, np.complex128)
+        upper = np.empty(N - 1, np.complex128)
+        rhs = np.empty(N, np.complex128)
+        z = np.empty(N - 1, np.complex128)
+        w = w0[i]
+        converged[i] = False
+        for _ in range(max_iter):
+            eps = 1e-7 * abs(w)
+            s0, t0 = _log_det(w, args, lower, diag, upper, rhs, z)
+            if t0 == 0:
+                converged[i] = True
+                break
+            sp, tp = _log_det(w + eps, args, lower, diag, upper, rhs, z)
+            sm, tm = _log_det(w - eps, args, lower, diag, upper, rhs, z)
+            dlog = (np.exp(sp - s0) * (tp / t0) - np.exp(sm - s0) * (tm / t0)) / (2.0 * eps)
+            for k in range(known.size):
+                dlog -= 1.0 / (w - known[k]) + 1.0 / (w + np.conj(known[k]))
+            if dlog == 0:
+                break
+            step = -1.0 / dlog
+            a = abs(step)
+            if a > step_cap[i]:
+                step *= step_cap[i] / a
+            w += step
+            if a <= tol * abs(w):
+                converged[i] = True
+                break
+        out[i] = w

@@ -86,40 +86,102 @@ def local_half_width(model: Model) -> np.ndarray:
     return np.abs(z.imag) / (2 * model.w_res)
 
 
-DENSE_POLES_MAX_STATES = 1200  # up to this state size all eigenvalues guide the quadrature
+DENSE_POLES_MAX_STATES = 1200  # up to this state size all eigenvalues come from dense eig
+
+
+def _merge(lam: np.ndarray, rtol: float = 1e-8) -> np.ndarray:
+    """Oscillating eigenvalues (Im > 0), duplicates merged, sorted by Im."""
+    lam = lam[lam.imag > 0]
+    lam = lam[np.argsort(lam.imag)]
+    if lam.size < 2:
+        return lam
+    new = np.concatenate([[True], np.abs(np.diff(lam)) > rtol * np.abs(lam[1:])])
+    return lam[new]
+
+
+def _newton(model, w0, cap, known, tol):
+    out = np.empty_like(w0)
+    ok = np.empty(w0.size, np.bool_)
+    _freq.newton_roots(w0, cap, np.ascontiguousarray(known, complex), freq_args(model), tol,
+                       60, out, ok)
+    return out[ok]
+
+
+def oscillating_poles(model: Model, guesses=None, *, tol: float = 1e-12) -> np.ndarray:
+    """Oscillating eigenvalues lambda (1/s) of J found as roots w = -i lambda of the
+    frequency-domain determinant by Newton (O(N) per evaluation, see ``_freq.py``).
+
+    Starts from ``guesses`` (eigenvalues, e.g. of a nearby model) or, by default,
+    from each segment's uncoupled resonant root and the OW resonance. Each start is
+    held within half a neighbour spacing, so it converges to its nearest root.
+    """
+    from .eigen import uncoupled_eigenvalues
+
+    free = 0
+    if guesses is None:
+        p = model.config.model
+        # the OW mode is strongly coupled and far from its local resonance: start it free
+        guesses = np.concatenate([uncoupled_eigenvalues(model).resonant,
+                                  [-0.5 * p.xi_ow + 1j * p.w_ow]])
+        free = 1
+    w0 = np.ascontiguousarray(-1j * np.asarray(guesses, complex))
+    srt = np.sort(w0.real)
+    gaps = np.diff(srt) if srt.size > 1 else np.array([srt[0]])
+    cap = 0.5 * np.interp(w0.real, 0.5 * (srt[1:] + srt[:-1]) if srt.size > 1 else srt, gaps)
+    cap = np.maximum(cap, 1e-3 * np.abs(w0))
+    if free:
+        cap[-1] = np.inf
+    return _merge(1j * _newton(model, w0, cap, np.zeros(0, complex), tol))
+
+
+def resonance_poles(model: Model):
+    """(oscillating eigenvalues, complete): dense for small J, else the extended modes
+    of :func:`timesim.eigen.stability_fast` merged with :func:`oscillating_poles`.
+    ``complete`` says that at least N oscillating modes (one per BM segment and the OW)
+    were found."""
+    from .statespace import jacobian, layout
+
+    if layout(model).n_states <= DENSE_POLES_MAX_STATES:
+        return _merge(np.linalg.eigvals(jacobian(model)[0])), True
+    from .eigen import stability_fast
+    lam = _merge(np.concatenate([stability_fast(model).extended, oscillating_poles(model)]))
+    p = model.config.model
+    for _ in range(4):  # modes the starts missed (the OW mode, typically): deflated Newton
+        if lam.size >= model.N:
+            break
+        start = np.array([p.w_ow + 0.5j * p.xi_ow])
+        w = _newton(model, start, np.array([np.inf]), -1j * lam, 1e-12)
+        if w.size == 0:
+            break
+        lam = _merge(np.concatenate([lam, 1j * w]))
+    return lam, lam.size >= model.N
 
 
 def mean_square_height(model: Model, spectrum: NoiseSpectrum, *, tol: float = 1e-4,
                        poles=None) -> MeanSquare:
     """<h_n^2> = (1/2pi) int S(w) |H_n(w)|^2 dw over all real w, to relative ``tol``.
 
-    ``poles``: eigenvalues (1/s) whose resonance peaks the quadrature must resolve.
-    By default: all of them (dense, cheap) when J has at most
-    ``DENSE_POLES_MAX_STATES`` states, else the extended modes from
-    :func:`timesim.eigen.stability_fast`, the localized peaks being placed from the
-    local net friction (narrowed by a fluid-loading bound, see below).
+    ``poles``: the oscillating eigenvalues (1/s) whose resonance peaks the quadrature
+    must resolve, default :func:`resonance_poles`. If they are not known to be
+    complete, the band of local resonances is also filled at a density set by the
+    local net friction, narrowed by a bound on fluid loading (slower, but safe).
     """
-    loading = 1.0
+    complete = True
     if poles is None:
-        from .statespace import jacobian, layout
-        if layout(model).n_states <= DENSE_POLES_MAX_STATES:
-            poles = np.linalg.eigvals(jacobian(model)[0])
-        else:
-            from .eigen import stability_fast
-            poles = stability_fast(model).extended
-            # Fluid loading narrows coupled localized peaks below the local half-width
-            # on coarse grids (measured x0.74 at N = 200, x0.95 at N = 1000); this
-            # factor bounds that narrowing from below.
-            loading = 1.0 / (1.0 + 2.0 / (model.a_bm * model.config.model.sigma_bm))
-    poles = np.asarray(poles, complex)
-    poles = poles[poles.imag > 0]
+        poles, complete = resonance_poles(model)
+    poles = _merge(np.asarray(poles, complex))
     if np.any(poles.real >= 0):
         raise ValueError(f"mean_square_height: the model is unstable (max growth rate "
                          f"{poles.real.max():.3g} 1/s); <h^2> is infinite")
     floor = 1e-6 * float(np.min(model.xi)) + 1e-9
-    gamma = np.maximum(loading * local_half_width(model), floor)
+    band = None
+    if not complete:
+        # fluid loading narrows coupled peaks below the local half-width on coarse
+        # grids (measured x0.74 at N = 200, x0.95 at N = 1000); this bounds it.
+        loading = 1.0 / (1.0 + 2.0 / (model.a_bm * model.config.model.sigma_bm))
+        band = (model.w_res, np.maximum(loading * local_half_width(model), floor))
     src = [(lam.imag, max(-lam.real, floor)) for lam in poles]
     w_max = 10.0 * float(np.max(model.w_res))
-    edges = quadrature.initial_panels(model.w_res, gamma, src, w_max, kappa=2.0)
+    edges = quadrature.initial_panels(src, w_max, band=band, kappa=8.0)
     integral, rel, n = quadrature.integrate(freq_args(model), spectrum, edges, w_max, tol=tol)
     return MeanSquare(model.x, spectrum.sigma ** 2 * integral / np.pi, rel, n)

@@ -84,15 +84,23 @@ def kernel_terms(spec: KernelSpec, x: np.ndarray, w_pas: np.ndarray, xi: np.ndar
                        xi * w0 ** 2, xi * deriv)
 
 
-@jit
+@jit(inline="always")
 def _g_point(w, n, c, r, scale, dscale):
-    acc = 0j
+    """g~(x_n, w) for real or complex w; each term c / (r + i w) in real arithmetic
+    (numba's complex division is several times slower)."""
+    s = 1j * w
+    acc_re = 0.0
+    acc_im = 0.0
     for j in range(c.shape[0]):
-        acc += c[j, n] / (r[j, n] + 1j * w)
-    return scale[n] * acc - 1j * w * dscale[n]
+        d_re = r[j, n] + s.real
+        d_im = s.imag
+        q = c[j, n] / (d_re * d_re + d_im * d_im)
+        acc_re += q * d_re
+        acc_im -= q * d_im
+    return scale[n] * complex(acc_re, acc_im) - s * dscale[n]
 
 
-@jit
+@jit(inline="always")
 def _z_point(w, n, K, xi, C, c, r, scale, dscale):
     """Z(x_n, w) in 1/s^2."""
     return K[n] - w * w + 1j * xi[n] * w + C[n] * _g_point(w, n, c, r, scale, dscale)

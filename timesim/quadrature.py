@@ -55,25 +55,51 @@ def _err_estimate(k, g):
     return np.where(np.abs(k) > 0, np.minimum(scaled, d), d)
 
 
-def initial_panels(w_res, gamma, poles, w_max, *, kappa=1.0, n_bg=40.0):
-    """Panel edges (rad/s) from the node density rho(w) described in the module doc."""
-    order = np.argsort(w_res)
-    wr, lg = w_res[order], np.log(gamma[order])
-    k = min(11, wr.size)  # running minimum of the half-width over neighbouring points
-    pad = np.pad(lg, k // 2, mode="edge")
-    lg_min = np.min(np.lib.stride_tricks.sliding_window_view(pad, k), axis=1)
-    w_b = 0.05 * wr[0]
+def initial_panels(poles, w_max, *, band=None, kappa=8.0, n_bg=40.0):
+    """Panel edges (rad/s) from the node density rho(w) described in the module doc.
+
+    ``poles``: (w_k, gamma_k) pairs, peak centre and half-width (rad/s). Each adds
+    kappa / sqrt((w - w_k)^2 + gamma_k^2) within 4 neighbour spacings of w_k (farther
+    away its tail is smooth and the background resolves it). ``band``: optional
+    (w_n, gamma_n) arrays of local resonances whose whole range is filled at
+    kappa / gamma (used when the poles are not all known).
+    """
+    wk = np.array([p[0] for p in poles], float)
+    gk = np.array([p[1] for p in poles], float)
+    order = np.argsort(wk)
+    wk, gk = wk[order], gk[order]
+    lo = wk[0] if wk.size else w_max / 1e4
+    w_b = 0.05 * lo
+    gaps = np.diff(wk)
+    if wk.size > 1:
+        left = np.concatenate([[gaps[0]], gaps])
+        right = np.concatenate([gaps, [gaps[-1]]])
+        reach = 4.0 * np.maximum(np.maximum(left, right), gk)
+    else:
+        reach = np.full(wk.size, w_max)
     aux = [np.geomspace(w_b * 1e-3, w_max, 20000), [0.0]]
-    for wk, gk in poles:
-        aux.append(wk + gk * np.sinh(np.linspace(-12, 12, 241)))
-    aux.append(np.linspace(wr[0], wr[-1], 4 * wr.size))
+    for w0, g0, r0 in zip(wk, gk, reach):
+        u = np.linspace(-np.arcsinh(r0 / g0), np.arcsinh(r0 / g0), 61)
+        aux.append(w0 + g0 * np.sinh(u))
+    if band is not None:
+        aux.append(np.linspace(band[0].min(), band[0].max(), 4 * band[0].size))
     w = np.unique(np.clip(np.concatenate(aux), 0, w_max))
     rho = n_bg / np.sqrt(w ** 2 + w_b ** 2)
-    g_loc = np.exp(np.interp(w, wr, lg_min))
-    dist = np.maximum(wr[0] - w, 0) + np.maximum(w - wr[-1], 0)
-    rho += kappa / np.sqrt(g_loc ** 2 + dist ** 2)
-    for wk, gk in poles:
-        rho += kappa / np.sqrt((w - wk) ** 2 + gk ** 2)
+    # add each pole's truncated density on its window (sorted poles: windows via searchsorted)
+    ia = np.searchsorted(w, wk - reach)
+    ib = np.searchsorted(w, wk + reach)
+    for a, b, w0, g0 in zip(ia, ib, wk, gk):
+        rho[a:b] += kappa / np.sqrt((w[a:b] - w0) ** 2 + g0 ** 2)
+    if band is not None:
+        wr, g = band
+        o = np.argsort(wr)
+        wr, lg = wr[o], np.log(g[o])
+        k = min(11, wr.size)  # running minimum of the half-width over neighbours
+        pad = np.pad(lg, k // 2, mode="edge")
+        lg_min = np.min(np.lib.stride_tricks.sliding_window_view(pad, k), axis=1)
+        g_loc = np.exp(np.interp(w, wr, lg_min))
+        dist = np.maximum(wr[0] - w, 0) + np.maximum(w - wr[-1], 0)
+        rho += kappa / np.sqrt(g_loc ** 2 + dist ** 2)
     U = np.concatenate([[0.0], np.cumsum(0.5 * (rho[1:] + rho[:-1]) * np.diff(w))])
     n = max(4, int(np.ceil(U[-1] / NODES_PER_PANEL)))
     edges = np.interp(np.linspace(0, U[-1], n + 1), U, w)
@@ -82,58 +108,65 @@ def initial_panels(w_res, gamma, poles, w_max, *, kappa=1.0, n_bg=40.0):
 
 
 def integrate(args: _freq.FreqArgs, spectrum, edges, w_max, *, tol=1e-4,
-              max_panels=2_000_000, tail_panels=8):
-    """(integral (M,) of S |H|^2 dw over [0, inf), rel_error (M,), n_evaluations)."""
+              max_panels=2_000_000, tail_panels=8, max_rounds=40):
+    """(integral (M,) of S |H|^2 dw over [0, inf), rel_error (M,), n_evaluations).
+
+    Each round bisects every panel whose relative error exceeds an equal share of
+    ``tol`` (tol / 2 / n_panels at the worst point); per-panel sums are kept in float32
+    (enough to subtract a panel's share, 1e-7 of it, when it is bisected).
+    """
     zeros, poles, gain2 = spectrum.zeros, spectrum.poles, spectrum.gain2
     M = args.K.size
-    chunk = max(16, int(2 ** 23 // max(M, 1)))
+    chunk = max(16, int(2 ** 22 // max(M, 1)))
 
     def evaluate(a, b, inv):
         K = np.empty((a.size, M))
         G = np.empty((a.size, M))
+        Ks = np.empty((a.size, M), np.float32)
+        Es = np.empty((a.size, M), np.float32)
+        tot = np.zeros(M)
+        err = np.zeros(M)
         for j in range(0, a.size, chunk):
             s = slice(j, j + chunk)
-            _freq.panel_sums(a[s], b[s], inv, RULE, args, zeros, poles, gain2, K[s], G[s])
-        return K, _err_estimate(K, G)
+            k, g = K[s], G[s]
+            _freq.panel_sums(a[s], b[s], inv, RULE, args, zeros, poles, gain2, k, g)
+            e = _err_estimate(k, g)
+            tot += k.sum(axis=0)
+            err += e.sum(axis=0)
+            Ks[s], Es[s] = k, e
+        return tot, err, Ks, Es
 
     t = np.linspace(0.0, 1.0, tail_panels + 1)
-    tK, tE = evaluate(t[:-1], t[1:], float(w_max))
+    total, err, _, _ = evaluate(t[:-1], t[1:], float(w_max))
     a, b = edges[:-1].copy(), edges[1:].copy()
-    K, E = evaluate(a, b, 0.0)
-    total = K.sum(axis=0) + tK.sum(axis=0)
-    err = E.sum(axis=0) + tE.sum(axis=0)
+    tot, e, K, E = evaluate(a, b, 0.0)
+    total, err = total + tot, err + e
     n_eval = (a.size + tail_panels) * NODES_PER_PANEL
-    keep = np.ones(a.size, bool)  # panels still held individually (K, E rows)
-    while True:
+    for _ in range(max_rounds):
         with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.where(total > 0, err / total, 0.0)
+            inv_total = np.where(total > 0, 1.0 / total, 0.0)
+        rel = err * inv_total
         if rel.max() <= tol:
             break
         if a.size > max_panels:
-            raise RuntimeError(f"mean-square quadrature: not converged with {a.size} panels "
-                               f"(rel. error estimate {rel.max():.2e} > tol {tol:.1e}); the "
-                               "system is probably at or beyond the edge of stability")
-        score = (E / np.where(total > 0, total, np.inf)).max(axis=1)
-        order = np.argsort(score)[::-1]
-        csum = np.cumsum(score[order])
-        excess = rel.max() - 0.5 * tol
-        n_split = int(np.searchsorted(csum, excess) + 1)
-        split = order[:min(n_split, order.size)]
-        total -= K[split].sum(axis=0)
-        err -= E[split].sum(axis=0)
+            break
+        score = (E * inv_total.astype(np.float32)).max(axis=1)
+        split = score > 0.5 * tol / a.size
+        total -= K[split].sum(axis=0, dtype=float)
+        err -= E[split].sum(axis=0, dtype=float)
         mid = 0.5 * (a[split] + b[split])
-        na = np.concatenate([a[split], mid])
-        nb = np.concatenate([mid, b[split]])
-        nK, nE = evaluate(na, nb, 0.0)
+        na, nb = np.concatenate([a[split], mid]), np.concatenate([mid, b[split]])
+        tot, e, nK, nE = evaluate(na, nb, 0.0)
         n_eval += na.size * NODES_PER_PANEL
-        total += nK.sum(axis=0)
-        err += nE.sum(axis=0)
-        keep = np.ones(a.size, bool)
-        keep[split] = False
-        a = np.concatenate([a[keep], na])
-        b = np.concatenate([b[keep], nb])
-        K = np.concatenate([K[keep], nK])
-        E = np.concatenate([E[keep], nE])
+        total, err = total + tot, err + e
+        keep = ~split
+        a, b = np.concatenate([a[keep], na]), np.concatenate([b[keep], nb])
+        K, E = np.concatenate([K[keep], nK]), np.concatenate([E[keep], nE])
     err = np.maximum(err, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return total, np.where(total > 0, err / total, 0.0), n_eval
+        rel = np.where(total > 0, err / total, 0.0)
+    if rel.max() > tol:
+        raise RuntimeError(f"mean-square quadrature: not converged with {a.size} panels "
+                           f"(rel. error estimate {rel.max():.2e} > tol {tol:.1e}); the "
+                           "system is probably at or beyond the edge of stability")
+    return total, rel, n_eval
