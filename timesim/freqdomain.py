@@ -134,19 +134,30 @@ def oscillating_poles(model: Model, guesses=None, *, tol: float = 1e-12) -> np.n
     return _merge(1j * _newton(model, w0, cap, np.zeros(0, complex), tol))
 
 
-def resonance_poles(model: Model):
-    """(oscillating eigenvalues, complete): dense for small J, else the extended modes
-    of :func:`timesim.eigen.stability_fast` merged with :func:`oscillating_poles`.
-    ``complete`` says that at least N oscillating modes (one per BM segment and the OW)
-    were found."""
+def resonance_poles(model: Model, *, previous=None, extended=None):
+    """(oscillating eigenvalues (1/s), complete).
+
+    Small J: dense. Otherwise the extended modes (``extended``, else from
+    :func:`timesim.eigen.stability_fast`) merged with :func:`oscillating_poles`
+    started from ``previous`` (eigenvalues of a nearby model, e.g. the last
+    self-tuning iterate) or from the uncoupled roots; modes still missing (the OW
+    mode, typically) are sought by deflated Newton. ``complete``: at least N
+    oscillating modes (one per BM segment and the OW) were found.
+    """
     from .statespace import jacobian, layout
 
     if layout(model).n_states <= DENSE_POLES_MAX_STATES:
         return _merge(np.linalg.eigvals(jacobian(model)[0])), True
-    from .eigen import stability_fast
-    lam = _merge(np.concatenate([stability_fast(model).extended, oscillating_poles(model)]))
+    if extended is None:
+        from .eigen import stability_fast
+        extended = stability_fast(model).extended
+    guesses = None
+    if previous is not None:
+        previous = np.asarray(previous, complex)
+        guesses = previous[previous.imag > model.w_res_last]
+    lam = _merge(np.concatenate([extended, oscillating_poles(model, guesses)]))
     p = model.config.model
-    for _ in range(4):  # modes the starts missed (the OW mode, typically): deflated Newton
+    for _ in range(4):
         if lam.size >= model.N:
             break
         start = np.array([p.w_ow + 0.5j * p.xi_ow])

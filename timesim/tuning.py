@@ -7,11 +7,18 @@ kernel), so the update is a damped Newton step on the local net friction
 u(x) = Xi_net(x, w_res), using the near-local law <h^2> ~ 1/u of a sharp
 resonance:
 
-    u <- u (<h^2> / h0^2)^step,    C <- C_100f with f = 1 - u  (self-consistent w_res).
+    u <- u (<h^2> / h0^2)^step,    C <- C_100f with f = 1 - u  (self-consistent w_res),
 
-(For that law this is the rule above with S = u C_100 h0^2/<h^2>.) A stability
-guard rejects any update that would make an oscillating mode grow (fast eigen
-path) or a net friction non-positive, and halves the step until it is safe.
+i.e. the rule above with S = u C_100 h0^2/<h^2> for that law; u changes by at
+most a factor 10 per iteration and never exceeds 1 (passive friction). With
+step = 1 neighbouring points overshoot each other through the fluid coupling
+(a limit cycle at residual ~2e-3 at N = 1000); the default 0.5 converges.
+(A per-point secant estimate of the sensitivity was tried and is erratic, since
+<h_n^2> also responds to the neighbours' C.) A stability guard
+rejects an update that makes any oscillating mode grow (extended modes from the
+fast eigen path, every localized one from the pole search of the quadrature) and
+halves the step until it is safe. The eigenvalues of each iterate start the pole
+search of the next, so an iteration costs about one mean-square evaluation.
 Points in the inactive band keep C = 0 and are left out of the residual.
 """
 from __future__ import annotations
@@ -21,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .activity import cancelling_activity
-from .freqdomain import local_half_width, mean_square_height
+from .freqdomain import local_half_width, mean_square_height, resonance_poles
 from .model import Model
 from .noise import NoiseSpectrum, noise_spectrum
 
@@ -36,23 +43,40 @@ class TuningResult:
     iterations: int
     converged: bool
     status: str                  # "converged" | "max_iter" | "stalled: ..."
+    max_growth_rate: float       # 1/s, over the final oscillating modes
 
 
-def _net_friction_at_resonance(model: Model) -> np.ndarray:
-    return 2.0 * local_half_width(model) / model.xi
-
-
-def passive_mean_square(model: Model, spectrum: NoiseSpectrum, tol: float) -> np.ndarray:
+def passive_mean_square(model: Model, spectrum: NoiseSpectrum, tol: float = 1e-4) -> np.ndarray:
     """<h^2> (m^2) of the same mechanics with C = 0."""
     return mean_square_height(model.with_activity(np.zeros_like(model.C)), spectrum,
                               tol=tol).value
 
 
-def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: float = 1e-4,
-              progress=None) -> TuningResult:
-    """Iterate to the self-tuned C(x) for ``model.config.tuning`` (from the current C)."""
+def _smooth(v):
+    """Moving average over 5 neighbouring points (edges: shorter windows)."""
+    k = np.ones(5)
+    return np.convolve(v, k, "same") / np.convolve(np.ones_like(v), k, "same")
+
+
+def _evaluate(model: Model, spectrum, tol, previous):
+    """(poles, <h^2>) of a candidate iterate, or None if it is unstable."""
     from .eigen import stability_fast
 
+    fast = stability_fast(model)
+    if not fast.stable:
+        return None
+    poles, _ = resonance_poles(model, previous=previous, extended=fast.extended)
+    if np.any(poles.real >= 0):
+        return None
+    return poles, mean_square_height(model, spectrum, tol=tol, poles=poles).value
+
+
+def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: float = 1e-4,
+              progress=None) -> TuningResult:
+    """Iterate to the self-tuned C(x) for ``model.config.tuning``, from the model's C.
+
+    ``progress(iteration, residual)`` is called once per iteration.
+    """
     spec = model.config.tuning
     spectrum = spectrum or noise_spectrum(model.config.noise)
     if spec.profile is not None:
@@ -66,44 +90,46 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
     L = model.config.model.L
     active = np.ones(model.x.size, bool) if band is None else \
         ~((model.x > band[0] * L) & (model.x < band[1] * L))
-    history = []
-    status = "max_iter"
-    ms = mean_square_height(model, spectrum, tol=quad_tol).value
-    for it in range(1, spec.max_iter + 1):
-        ratio = ms / h0 ** 2
-        residual = float(np.max(np.abs(1 - ratio[active])))
+    first = _evaluate(model, spectrum, quad_tol, None)
+    if first is None:
+        raise ValueError("self_tune: the starting model is unstable; start from a stable C")
+    poles, ms = first
+    history, status, it = [], "max_iter", 0
+    while True:
+        residual = float(np.max(np.abs(1 - ms[active] / h0[active] ** 2)))
         history.append(residual)
         if progress:
-            progress(it - 1, residual)
+            progress(it, residual)
         if residual <= spec.tol:
             status = "converged"
-            it -= 1
             break
-        u = _net_friction_at_resonance(model)
-        step = spec.step
-        while True:
-            u_new = np.where(active, u * ratio ** step, 1.0)
-            if np.all(u_new > 0):
+        if it == spec.max_iter:
+            break
+        u = 2.0 * local_half_width(model) / model.xi
+        ratio = np.where(active, ms / h0 ** 2, 1.0)
+        stuck = active & (u < 1e-6) & (ratio < 1 - spec.tol)
+        if stuck.any():
+            status = (f"stalled: target unreachable at {stuck.sum()} point(s) (first x = "
+                      f"{model.x[stuck][0]:.4g} m): the local net friction is ~0 there and "
+                      f"<h^2>/h0^2 is only {ratio[stuck].min():.3g}; the fluid coupling "
+                      "damps these modes (typical of coarse grids)")
+            break
+        it += 1
+        step, found = spec.step, None
+        while found is None and step >= 1e-3 * spec.step:
+            # at most a factor 10 per iteration, and no more friction than passive
+            u_new = np.minimum(u * np.clip(np.exp(step * _smooth(np.log(ratio))), 0.1, 10.0), 1.0)
+            try:
                 C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
                 trial = model.with_activity(np.where(active, C, 0.0))
-                if stability_fast(trial).stable:
-                    try:
-                        ms_new = mean_square_height(trial, spectrum, tol=quad_tol).value
-                        break
-                    except (ValueError, RuntimeError):
-                        pass
+                found = _evaluate(trial, spectrum, quad_tol, poles)
+            except (ValueError, RuntimeError):
+                found = None
             step /= 2
-            if step < 1e-3 * spec.step:
-                status = (f"stalled: every update toward the target at iteration {it} makes "
-                          "the model unstable (extended or localized modes grow)")
-                break
-        if status.startswith("stalled"):
+        if found is None:
+            status = (f"stalled: every update toward the target at iteration {it} makes "
+                      "the model unstable (an oscillating mode grows)")
             break
-        model, ms = trial, ms_new
-    else:
-        ratio = ms / h0 ** 2
-        history.append(float(np.max(np.abs(1 - ratio[active]))))
-        it = spec.max_iter
-    residual = history[-1]
-    return TuningResult(model, h0, ms, residual, np.array(history), it,
-                        status == "converged", status)
+        model, (poles, ms) = trial, found
+    return TuningResult(model, h0, ms, history[-1], np.array(history), it,
+                        status == "converged", status, float(poles.real.max()))

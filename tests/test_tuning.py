@@ -1,0 +1,57 @@
+"""Spectral self-tuning and the pole search it relies on."""
+import numpy as np
+import pytest
+
+from timesim.eigen import modes
+from timesim.freqdomain import oscillating_poles, resonance_poles
+from timesim.noise import noise_spectrum
+from timesim.tuning import self_tune
+
+from conftest import make_model
+from test_freqdomain import lyapunov_mean_square
+
+
+@pytest.mark.parametrize("kernel, f", [("zero_derivative", 0.0), ("zero_derivative", 0.99),
+                                       ("derivative", 0.9), ("exponential", 0.99)])
+def test_newton_poles_are_dense_eigenvalues(model_factory, kernel, f):
+    activity = 'type = "none"' if f == 0 else f'type = "cancel"\nf = {f}'
+    m = model_factory(N=120, kernel=kernel, activity=activity)
+    ref = modes(m)
+    lam = oscillating_poles(m)
+    # every root found is an eigenvalue (Newton to 1e-12; dense eig ~1e-12 relative)
+    dist = np.array([np.min(np.abs(ref.oscillating - v)) / abs(v) for v in lam])
+    assert dist.max() < 1e-9
+    # and every localized eigenvalue but the OW mode is found from the uncoupled starts
+    missed = [v for v in ref.localized if np.min(np.abs(lam - v)) > 1e-9 * abs(v)]
+    assert len(missed) <= 1
+
+
+def test_resonance_poles_complete_with_deflation(model_factory, monkeypatch):
+    import timesim.freqdomain as fd
+    m = model_factory(N=120, kernel="zero_derivative", activity='type = "cancel"\nf = 0.9')
+    monkeypatch.setattr(fd, "DENSE_POLES_MAX_STATES", 0)  # force the O(N) route
+    lam, complete = resonance_poles(m)
+    ref = modes(m).oscillating
+    assert complete and lam.size == ref.size == m.N
+    assert all(np.min(np.abs(ref - v)) < 1e-9 * abs(v) for v in lam)
+
+
+def test_self_tuning_reaches_target_checked_by_lyapunov():
+    # coarse grids reach only modest targets (the fluid coupling damps the modes)
+    m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',
+                   extra="[tuning]\ntarget = 1.1\ntol = 5e-3\nmax_iter = 80\n")
+    r = self_tune(m)
+    assert r.converged, r.status
+    assert r.residual <= 5e-3 and r.max_growth_rate < 0
+    ref = lyapunov_mean_square(r.model, noise_spectrum(m.config.noise))
+    # independent route: tuning tol + quadrature tol (1e-4) on both <h^2> and h0^2
+    assert np.max(np.abs(ref / r.h0 ** 2 - 1)) <= 5e-3 + 3e-4
+    passive = lyapunov_mean_square(m, noise_spectrum(m.config.noise))
+    assert np.allclose(r.h0 ** 2, 1.1 ** 2 * passive, rtol=2e-4)
+
+
+def test_unreachable_target_is_reported():
+    m = make_model(N=40, kernel="zero_derivative", activity='type = "none"',
+                   extra="[tuning]\ntarget = 10.0\nmax_iter = 60\n")
+    r = self_tune(m)
+    assert not r.converged and r.status.startswith("stalled: target unreachable")
