@@ -10,11 +10,13 @@ resonance:
     u <- u (<h^2> / h0^2)^step,    C <- C_100f with f = 1 - u  (self-consistent w_res),
 
 i.e. the rule above with S = u C_100 h0^2/<h^2> for that law; u changes by at
-most a factor 10 per iteration and never exceeds 1 (passive friction). With
-step = 1 neighbouring points overshoot each other through the fluid coupling
-(a limit cycle at residual ~2e-3 at N = 1000); the default 0.5 converges.
-(A per-point secant estimate of the sensitivity was tried and is erratic, since
-<h_n^2> also responds to the neighbours' C.) A stability guard
+most a factor 10 per iteration and never exceeds 1 (passive friction). The
+fluid coupling makes the true sensitivity differ from that law from point to
+point, so (i) log(<h^2>/h0^2) is averaged over 5 neighbouring points
+(without it neighbours overshoot each other) and (ii) the step is damped,
+``step`` = 0.5 by default. Convergence is linear. (Tried and dropped: a
+per-point secant estimate of the sensitivity, erratic; per-point adaptive
+steps, which diverge where <h^2> barely responds.) A stability guard
 rejects an update that makes any oscillating mode grow (extended modes from the
 fast eigen path, every localized one from the pole search of the quadrature) and
 halves the step until it is safe. The eigenvalues of each iterate start the pole
@@ -115,17 +117,18 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
                       "damps these modes (typical of coarse grids)")
             break
         it += 1
-        step, found = spec.step, None
-        while found is None and step >= 1e-3 * spec.step:
+        g = _smooth(np.log(ratio))
+        scale, found = 1.0, None
+        while found is None and scale >= 1e-3:
             # at most a factor 10 per iteration, and no more friction than passive
-            u_new = np.minimum(u * np.clip(np.exp(step * _smooth(np.log(ratio))), 0.1, 10.0), 1.0)
+            u_new = np.minimum(u * np.clip(np.exp(scale * spec.step * g), 0.1, 10.0), 1.0)
             try:
                 C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
                 trial = model.with_activity(np.where(active, C, 0.0))
                 found = _evaluate(trial, spectrum, quad_tol, poles)
             except (ValueError, RuntimeError):
                 found = None
-            step /= 2
+            scale /= 2
         if found is None:
             status = (f"stalled: every update toward the target at iteration {it} makes "
                       "the model unstable (an oscillating mode grows)")
