@@ -1,7 +1,7 @@
 """Spectral solvers at N = 1000: dense vs fast stability, and the <h^2> profile.
 
-Each task runs in its own process (so its peak memory is its own) and prints
-wall time and peak RSS; ratios compare tasks measured in this same run.
+Each task runs in its own process and prints wall time and peak traced memory
+(tracemalloc: every numpy array; LAPACK's own workspace is not included); ratios compare tasks measured in this same run.
 Usage: python benchmarks/spectral.py [--N 1000] [--lyapunov]
 (--lyapunov adds the exact covariance by Bartels-Stewart to measure the
 quadrature's achieved error; it takes minutes at N = 1000.)
@@ -12,7 +12,7 @@ import argparse
 import json
 import multiprocessing as mp
 import os
-import resource
+import tracemalloc
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -42,7 +42,7 @@ def _task(name, N, kernel, activity, queue):
         stability_fast(small)
     elif name == "mean_square" and stability_fast(small).stable:
         mean_square_height(small, noise_spectrum(small.config.noise))
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    tracemalloc.start()  # numpy's array allocations are traced
     t = time.perf_counter()
     out = {}
     if name == "dense":
@@ -67,7 +67,7 @@ def _task(name, N, kernel, activity, queue):
         ms = mean_square_height(m, noise_spectrum(m.config.noise), tol=1e-4)
         out = {"achieved_rel_error": float(np.max(np.abs(ms.value / ref - 1)))}
     out["seconds"] = time.perf_counter() - t
-    out["peak_rss_mb"] = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024
+    out["peak_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
     queue.put(out)
 
 
@@ -92,14 +92,14 @@ def main():
         f = run("fast", a.N, kernel)
         rows[kernel] = {"dense": d, "fast": f, "speedup": d["seconds"] / f["seconds"],
                         "same_verdict": d["stable"] == f["stable"]}
-        print(f"{kernel:16s} dense {d['seconds']:7.2f} s ({d['peak_rss_mb']:6.0f} MB)  fast "
-              f"{f['seconds']:6.2f} s ({f['peak_rss_mb']:5.0f} MB)  speed-up "
+        print(f"{kernel:16s} dense {d['seconds']:7.2f} s ({d['peak_mb']:6.0f} MB)  fast "
+              f"{f['seconds']:6.2f} s ({f['peak_mb']:5.0f} MB)  speed-up "
               f"{rows[kernel]['speedup']:5.1f}x  same verdict: {rows[kernel]['same_verdict']}",
               flush=True)
     for act, label in (('type = "none"', "passive"), ('type = "cancel"\nf = 0.99', "C_99")):
         ms = run("mean_square", a.N, "zero_derivative", act)
         rows[f"mean_square_{label}"] = ms
-        print(f"<h^2> zero_derivative {label:8s} {ms['seconds']:6.2f} s ({ms['peak_rss_mb']:5.0f} MB)"
+        print(f"<h^2> zero_derivative {label:8s} {ms['seconds']:6.2f} s ({ms['peak_mb']:5.0f} MB)"
               f"  {ms['n_evaluations']} solves, rel. error estimate "
               f"{ms['rel_error_estimate']:.1e}", flush=True)
         if a.lyapunov:

@@ -10,13 +10,14 @@ resonance:
     u <- u (<h^2> / h0^2)^step,    C <- C_100f with f = 1 - u  (self-consistent w_res),
 
 i.e. the rule above with S = u C_100 h0^2/<h^2> for that law; u changes by at
-most a factor 10 per iteration and never exceeds 1 (passive friction). The
-fluid coupling makes the true sensitivity differ from that law from point to
-point, so (i) log(<h^2>/h0^2) is averaged over 5 neighbouring points
-(without it neighbours overshoot each other) and (ii) the step is damped,
-``step`` = 0.5 by default. Convergence is linear. (Tried and dropped: a
-per-point secant estimate of the sensitivity, erratic; per-point adaptive
-steps, which diverge where <h^2> barely responds.) A stability guard
+most a factor 10 per iteration and stays below ``U_MAX`` (u > 1: C adds
+friction, which the apex points can need when their neighbours are active). The
+fluid coupling makes the true sensitivity differ from that law (measured at
+N = 200, C_95: d log<h_n^2>/d log u_n ~ -0.05..-0.1, with a tail over ~50
+neighbours summing to ~-0.3), so the step is damped, ``step`` = 0.5 by default,
+and convergence is linear and slow on coarse grids. (Tried and dropped, all
+worse: smoothing the update along x, a per-point or global secant estimate of
+the sensitivity, per-point adaptive steps, Broyden updates of the Jacobian.) A stability guard
 rejects an update that makes any oscillating mode grow (extended modes from the
 fast eigen path, every localized one from the pole search of the quadrature) and
 halves the step until it is safe. The eigenvalues of each iterate start the pole
@@ -54,10 +55,7 @@ def passive_mean_square(model: Model, spectrum: NoiseSpectrum, tol: float = 1e-4
                               tol=tol).value
 
 
-def _smooth(v):
-    """Moving average over 5 neighbouring points (edges: shorter windows)."""
-    k = np.ones(5)
-    return np.convolve(v, k, "same") / np.convolve(np.ones_like(v), k, "same")
+U_MAX = 4.0  # largest net friction (relative to passive) an update may ask for
 
 
 def _evaluate(model: Model, spectrum, tol, previous):
@@ -117,11 +115,12 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
                       "damps these modes (typical of coarse grids)")
             break
         it += 1
-        g = _smooth(np.log(ratio))
+        g = np.log(ratio)
         scale, found = 1.0, None
         while found is None and scale >= 1e-3:
-            # at most a factor 10 per iteration, and no more friction than passive
-            u_new = np.minimum(u * np.clip(np.exp(scale * spec.step * g), 0.1, 10.0), 1.0)
+            # at most a factor 10 per iteration; u > 1 (C adding friction) is allowed,
+            # since near the apex the neighbours' activity alone can exceed the target
+            u_new = np.minimum(u * np.clip(np.exp(scale * spec.step * g), 0.1, 10.0), U_MAX)
             try:
                 C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
                 trial = model.with_activity(np.where(active, C, 0.0))
