@@ -205,7 +205,7 @@ def cmd_modes(args):
 
 def cmd_spectrum(args):
     from .eigen import stability_fast
-    from .freqdomain import mean_square_height, stability_criterion
+    from .freqdomain import mean_square_height, resonance_poles, stability_criterion
     from .noise import noise_spectrum
 
     cfg, model = _load(args)
@@ -221,8 +221,14 @@ def cmd_spectrum(args):
         raise CommandError(f"the model is unstable: max growth rate {lam.real:.4g} 1/s "
                            f"({kind} mode at {lam.imag / TWO_PI:.4g} Hz, {s.unstable.size} "
                            f"unstable mode(s)); <h^2> is infinite ({crit_text})", 2)
+    poles, complete = resonance_poles(model, extended=s.extended)
+    if np.any(poles.real >= 0):
+        lam = poles[np.argmax(poles.real)]
+        raise CommandError(f"the model is unstable: max growth rate {lam.real:.4g} 1/s "
+                           f"(mode at {lam.imag / TWO_PI:.4g} Hz); <h^2> is infinite "
+                           f"({crit_text})", 2)
     spectrum = noise_spectrum(cfg.noise)
-    ms = mean_square_height(model, spectrum, tol=args.tol)
+    ms = mean_square_height(model, spectrum, tol=args.tol, poles=poles, complete=complete)
     rms = np.sqrt(ms.value)
     rms_err = 0.5 * ms.rel_error
     summary = {
@@ -237,14 +243,14 @@ def cmd_spectrum(args):
         "n_evaluations": ms.n_evaluations,
         "noise_color": cfg.noise.color,
         "noise_level": cfg.noise.level,
-        "stable": s.stable,
-        "max_growth_rate": s.max_growth,
+        "stable": True,
+        "max_growth_rate": float(poles.real.max()),
         "criterion_unstable": bool(n_crit),
         "criterion_n_points": n_crit,
     }
     human = _kv([("N", model.N),
                  ("noise", f"{cfg.noise.color}, level {cfg.noise.level:.4g} Pa s^1/2"),
-                 ("stable", f"yes (max growth rate {s.max_growth:.4g} 1/s)"),
+                 ("stable", f"yes (max growth rate {poles.real.max():.4g} 1/s)"),
                  ("criterion", crit_text),
                  ("max rel. error", f"{rms_err.max():.2e} of the RMS "
                   f"({ms.rel_error.max():.2e} of <h^2>; tol {args.tol:g})"),
@@ -257,7 +263,8 @@ def cmd_spectrum(args):
         "rel_error": (ms.rel_error, "1", "quadrature error estimate of mean_square"),
         "criterion_unstable": (crit, "", "Im Z(x, w) < 0 for some 0 < w < w_res(x)"),
         "criterion_w_worst": (w_worst, "rad/s", "w of most negative Im Z (NaN if stable)"),
-        "max_growth_rate": (s.max_growth, "1/s", "max Re lambda (fast eigen path)"),
+        "max_growth_rate": (float(poles.real.max()), "1/s",
+                            "max Re lambda over the oscillating modes found"),
     }
     _write(args, "spectrum", cfg, sets, {"noise_color": cfg.noise.color,
                                          "noise_level_Pa_s^1/2": cfg.noise.level,

@@ -169,15 +169,14 @@ def resonance_poles(model: Model, *, previous=None, extended=None):
 
 
 def mean_square_height(model: Model, spectrum: NoiseSpectrum, *, tol: float = 1e-4,
-                       poles=None) -> MeanSquare:
+                       poles=None, complete: bool = True) -> MeanSquare:
     """<h_n^2> = (1/2pi) int S(w) |H_n(w)|^2 dw over all real w, to relative ``tol``.
 
     ``poles``: the oscillating eigenvalues (1/s) whose resonance peaks the quadrature
     must resolve, default :func:`resonance_poles`. If they are not known to be
-    complete, the band of local resonances is also filled at a density set by the
-    local net friction, narrowed by a bound on fluid loading (slower, but safe).
+    ``complete``, the band of local resonances is also filled at a density set by
+    the local net friction, narrowed by a bound on fluid loading (slower, but safe).
     """
-    complete = True
     if poles is None:
         poles, complete = resonance_poles(model)
     poles = _merge(np.asarray(poles, complex))
