@@ -15,9 +15,13 @@ friction, which the apex points can need when their neighbours are active). The
 fluid coupling makes the true sensitivity differ from that law (measured at
 N = 200, C_95: d log<h_n^2>/d log u_n ~ -0.05..-0.1, with a tail over ~50
 neighbours summing to ~-0.3), so the step is damped, ``step`` = 0.5 by default,
-and convergence is linear and slow on coarse grids. (Tried and dropped, all
-worse: smoothing the update along x, a per-point or global secant estimate of
-the sensitivity, per-point adaptive steps, Broyden updates of the Jacobian.) A stability guard
+and each point's step shrinks by 0.7 (down to step/64) whenever its residual
+grows by more than 2% without changing sign, recovering by 1/0.9 per iteration
+otherwise (never above ``step``): without that, a pattern among the last ~10 points near the apex diverges
+slowly once the rest has converged (seen at N = 1000, residual 2e-3 -> 4e-2).
+Convergence is linear and slow on coarse grids. (Tried and dropped, all worse:
+smoothing the update along x, a per-point or global secant estimate of the
+sensitivity, per-point steps that also grow, Broyden updates of the Jacobian.) A stability guard
 rejects an update that makes any oscillating mode grow (extended modes from the
 fast eigen path, every localized one from the pole search of the quadrature) and
 halves the step until it is safe. The eigenvalues of each iterate start the pole
@@ -95,6 +99,7 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
         raise ValueError("self_tune: the starting model is unstable; start from a stable C")
     poles, ms = first
     history, status, it = [], "max_iter", 0
+    steps, last_g = np.full(model.x.size, spec.step), None
     while True:
         residual = float(np.max(np.abs(1 - ms[active] / h0[active] ** 2)))
         history.append(residual)
@@ -116,11 +121,16 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
             break
         it += 1
         g = np.log(ratio)
+        if last_g is not None:  # damp points whose residual grew (slow local divergence)
+            grew = (np.abs(g) > 1.02 * np.abs(last_g)) & (np.sign(g) == np.sign(last_g))
+            steps = np.where(grew, 0.7 * steps, np.minimum(steps / 0.9, spec.step))
+            steps = np.maximum(steps, spec.step / 64)
+        last_g = g
         scale, found = 1.0, None
         while found is None and scale >= 1e-3:
             # at most a factor 10 per iteration; u > 1 (C adding friction) is allowed,
             # since near the apex the neighbours' activity alone can exceed the target
-            u_new = np.minimum(u * np.clip(np.exp(scale * spec.step * g), 0.1, 10.0), U_MAX)
+            u_new = np.minimum(u * np.clip(np.exp(scale * steps * g), 0.1, 10.0), U_MAX)
             try:
                 C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
                 trial = model.with_activity(np.where(active, C, 0.0))
