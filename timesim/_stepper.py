@@ -6,14 +6,28 @@ validation, no allocation of results, no I/O).
 
 Shapes: ``N`` points (point 0 = oval window, padded to the segment size),
 ``S`` states per point, ``M`` ensemble members, always innermost so that the
-members share the tridiagonal sweep's dependency chain. ``S`` is passed as a
-literal so each state size compiles once (cached) with fully unrolled loops.
+members share the tridiagonal sweep's dependency chain. ``S`` reaches the
+kernel as the length of a tuple of zeros (``shape_token(S)``), i.e. through the
+argument *type*: each state size compiles once (cached) with fully unrolled
+loops, and a call dispatches like any other typed call. (``numba.literally``
+did the same but re-ran type inference on every call: ~10-20 ms per call.)
+
+Online adaptation (optional, :class:`AdaptCoeffs`): after each step, for every
+BM point i and member m, with h the new displacement::
+
+    msq[i, m] += a (h^2 - msq[i, m])                       (EMA of h^2)
+    C[i, m] = clip(C[i, m] + rate[i] (1 - msq[i, m] inv_h0sq[i]), lo[i], hi[i])
+
+in a separate pass over the points after the back substitution (stores to C
+inside the sweep, or reading the arrays through the tuple per point, made the
+step 2-3x slower; this pass costs ~1-3 ns per point, measured at N = 1000), so
+the next step already uses the new C. With ``ad = None`` that branch is pruned
+at compile time and the kernel is the plain stepper.
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from ._jit import jit
@@ -39,6 +53,41 @@ class StepCoeffs(NamedTuple):
     upper: np.ndarray  # (N,)      F_{n,n+1} (upper[N-1] = 0: p_N = 0)
     inj: np.ndarray    # (N,)      pressure added per unit input (G_me at point 0, else 0)
     ih: int            # local index of the displacement (h_n, d_ow) in a point's state
+
+
+class AdaptCoeffs(NamedTuple):
+    """Per-step coefficients of the online update of C (see the module doc)."""
+
+    a: float              # 1, EMA weight per step, 1 - exp(-dt / tau_avg)
+    rate: np.ndarray      # (N-1,) 1, dt dC/dt per unit of (1 - m/h0^2); 0 = frozen
+    inv_h0sq: np.ndarray  # (N-1,) 1/m^2, 1 / h0^2
+    lo: np.ndarray        # (N-1,) 1, lower clamp of C (-inf: none)
+    hi: np.ndarray        # (N-1,) 1, upper clamp of C (+inf: none)
+
+
+def shape_token(S: int) -> tuple:
+    """(0,) * S: carries the state size S in its numba type (UniTuple(int64, S))."""
+    return (0,) * int(S)
+
+
+@jit
+def _adapt_pass(a, rate, inv_h0sq, lo, hi, msq, C, X, ih):
+    """EMA of h^2 and Euler step of C at every BM point and member (after a step).
+    Flat array arguments: reading them through the AdaptCoeffs tuple inside the loop
+    costs ~25 ns per point (reference counting), this ~4 ns."""
+    N, _, M = X.shape
+    for n in range(1, N):
+        i = n - 1
+        for m in range(M):
+            hn = X[n, ih, m]
+            mm = msq[i, m] + a * (hn * hn - msq[i, m])
+            msq[i, m] = mm
+            c = C[i, m] + rate[i] * (1.0 - mm * inv_h0sq[i])
+            if c < lo[i]:
+                c = lo[i]
+            elif c > hi[i]:
+                c = hi[i]
+            C[i, m] = c
 
 
 @jit
@@ -71,7 +120,8 @@ def _update(co, X, xs, n, m, pi, w, S):
 
 
 @jit
-def _steps(co, X, C, u, h2, trace, rec_row, S):
+def _steps(co, X, C, u, h2, trace, rec_row, token, ad, msq):
+    S = len(token)
     N, _, M = X.shape
     cp = np.zeros((N, M))
     dp = np.zeros((N, M))
@@ -123,6 +173,8 @@ def _steps(co, X, C, u, h2, trace, rec_row, S):
                     hn = _update(co, X, xs, n, m, pi, w, S)
                     if n > 0:
                         h2[n - 1, m] += hn * hn
+        if ad is not None:  # separate pass: keeps the stores to C out of the sweep
+            _adapt_pass(ad.a, ad.rate, ad.inv_h0sq, ad.lo, ad.hi, msq, C, X, co.ih)
         r = rec_row[it]
         if r >= 0:
             for n in range(1, N):
@@ -131,13 +183,14 @@ def _steps(co, X, C, u, h2, trace, rec_row, S):
 
 
 @jit
-def _run_steps(co, X, C, u, h2, trace, rec_row, S):
+def _run_steps(co, X, C, u, h2, trace, rec_row, token, ad, msq):
     """Advance ``X`` (N, S, M) by ``u.shape[0]`` steps in place.
 
     ``C`` (N-1, M): activity per BM point and member, read at every step.
     ``u`` (n_steps, M): step-mean ear-canal pressure (Pa) of each step.
     ``h2`` (N-1, M): += h_n^2 after every step. ``trace`` (n_rec, N-1, M):
     row ``rec_row[i]`` <- h_n after step i when ``rec_row[i] >= 0``.
-    ``S`` = X.shape[1], dispatched as a literal.
+    ``token`` = shape_token(X.shape[1]). ``ad``: :class:`AdaptCoeffs` or None;
+    with it, ``msq`` (N-1, M) and ``C`` are updated after every step.
     """
-    _steps(co, X, C, u, h2, trace, rec_row, numba.literally(S))
+    _steps(co, X, C, u, h2, trace, rec_row, token, ad, msq)

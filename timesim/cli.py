@@ -432,6 +432,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="level in dB SPL (default 0)")
     out(p)
     p.set_defaults(func=cmd_tone)
+
+    from .run import add_subcommands  # time domain: run, resume, info
+    add_subcommands(sub, common)
     return parser
 
 

@@ -12,7 +12,8 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
-from .params import (ActivitySpec, Config, KernelSpec, ModelParams, NoiseSpec,
+from .params import (ActivitySpec, AdaptationSpec, CheckpointSpec, Config, InputSpec,
+                     KernelSpec, ModelParams, NoiseSpec, OutputSpec, SimulationSpec,
                      StiffnessSpec, TuningSpec)
 
 SECTIONS = {
@@ -22,6 +23,11 @@ SECTIONS = {
     "stiffness": StiffnessSpec,
     "noise": NoiseSpec,
     "tuning": TuningSpec,
+    "simulation": SimulationSpec,
+    "input": InputSpec,
+    "adaptation": AdaptationSpec,
+    "checkpoint": CheckpointSpec,
+    "output": OutputSpec,
 }
 
 

@@ -244,7 +244,7 @@ class TuningSpec:
     """Spectral self-tuning C <- C + step * C_scale * (1 - <h^2>/h0^2) (see tuning.py)."""
 
     target: float = 10.0      # h0 / passive RMS height
-    step: float = 0.5         # 1, relative step size (damped, see tuning.py)
+    step: float = 0.5         # 1, damping of the Newton step on the net friction (tuning.py)
     tol: float = 1e-3         # max |1 - <h^2>/h0^2| at convergence
     max_iter: int = 200
     profile: tuple[float, ...] | None = None  # explicit h0 per BM point (m), overrides target
@@ -263,6 +263,218 @@ class TuningSpec:
                 _positive(c, f"profile[{j}]", v)
 
 
+def _integer(cls, name, value, lo, hi=None):
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo \
+            or (hi is not None and value > hi):
+        _fail(cls, name, value, f"must be an integer >= {lo}" +
+              (f" and <= {hi}" if hi is not None else ""))
+
+
+def _flag(cls, name, value):
+    if not isinstance(value, bool):
+        _fail(cls, name, value, "must be true or false")
+
+
+def _as_float(obj, *names):
+    for name in names:
+        object.__setattr__(obj, name, float(getattr(obj, name)))
+
+
+def _interval(cls, name, value, lo=-math.inf, hi=math.inf):
+    """[a, b] with a < b, each in [lo, hi] (inf allowed); returns a tuple of floats."""
+    if value is None:
+        return None
+    if isinstance(value, str) or len(tuple(value)) != 2:
+        _fail(cls, name, value, "must be [low, high]")
+    a, b = tuple(value)
+    for v in (a, b):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+            _fail(cls, name, list(value), "must be [low, high] of real numbers")
+        if not lo <= v <= hi:
+            _fail(cls, name, list(value), f"entries must be in [{lo}, {hi}]")
+    if not a < b:
+        _fail(cls, name, list(value), "must be increasing: low < high")
+    return float(a), float(b)
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """Time-domain run (timesim.run): step, length, randomness, ensemble, statistics."""
+
+    dt: float = 1.0e-5         # s, time step (= stepper.DEFAULT_DT; accuracy in stepper.py)
+    duration: float = 1.0      # s, model time to simulate
+    seed: int = 0              # SeedSequence entropy; member j draws from spawned child j
+    ensemble: int = 1          # M, independent realisations stepped in lockstep
+    burn_in: float = 0.0       # s, model time discarded from the <h^2> statistics
+    start: str = "rest"        # "rest" (X = 0) | "stationary" (exact stationary draw, small N)
+    max_height: float = 0.0    # m, |h| counted as blow-up; 0 = auto (see blowup_factor)
+    blowup_factor: float = 1.0e4  # 1, auto threshold = factor x passive response scale
+
+    def __post_init__(self):
+        c = "SimulationSpec"
+        _in_range(c, "dt", self.dt, 1e-9, 1e-3)
+        _positive(c, "duration", self.duration)
+        _integer(c, "seed", self.seed, 0)
+        _integer(c, "ensemble", self.ensemble, 1, 4096)
+        _finite(c, "burn_in", self.burn_in)
+        if not 0 <= self.burn_in < self.duration:
+            _fail(c, "burn_in", self.burn_in, f"must be in [0, duration = {self.duration})")
+        _choice(c, "start", self.start, ("rest", "stationary"))
+        _finite(c, "max_height", self.max_height)
+        if self.max_height < 0:
+            _fail(c, "max_height", self.max_height, "must be >= 0 (0 = automatic)")
+        _in_range(c, "blowup_factor", self.blowup_factor, 1.0, 1e12)
+        if self.duration / self.dt > 1e15:
+            _fail(c, "duration", self.duration, f"is more than 1e15 steps of dt = {self.dt}")
+        _as_float(self, "dt", "duration", "burn_in", "max_height", "blowup_factor")
+
+
+INPUT_TYPES = ("noise", "tone", "click", "wav")
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """Ear-canal input of a time-domain run (timesim.inputs).
+
+    ``noise``: the [noise] section (white, or pink/blue through its shaping filter).
+    ``tone``: sqrt(2) p_ref 10^(level/20) cos(2 pi f (t - onset)) from ``onset_s``,
+    with a raised-cosine onset ramp of ``ramp_s``. ``click``: rectangular pulses
+    of ``click_s`` and peak sqrt(2) p_ref 10^(level/20) (peak-equivalent SPL),
+    one at ``onset_s`` or every ``period_s``. ``wav``: the file at ``path``
+    (one ``channel``), scaled to an RMS of p_ref 10^(level/20) over the file,
+    resampled to 1/dt, from ``onset_s``, ramped, optionally looped.
+    ``add_noise`` adds the [noise] input to a tone, click or wav. p_ref = 20 uPa.
+    """
+
+    type: str = "noise"
+    freq_hz: float = 1000.0     # Hz, tone frequency
+    level_db_spl: float = 60.0  # dB SPL re 20 uPa: tone/wav RMS, click peak-equivalent
+    ramp_s: float = 5.0e-3      # s, raised-cosine onset ramp (tone, wav; 0 = none)
+    onset_s: float = 0.0        # s, start of the tone, first click, or waveform
+    click_s: float = 1.0e-4     # s, click duration
+    period_s: float = 0.0       # s, click repetition period (0 = a single click)
+    path: str | None = None     # WAV file (type "wav"; or pass an array to timesim.run.run)
+    channel: int = 0            # WAV channel used
+    loop: bool = False          # repeat the waveform after its end (else silence)
+    add_noise: bool = False     # add the [noise] ear-canal noise to tone / click / wav
+
+    def __post_init__(self):
+        c = "InputSpec"
+        _choice(c, "type", self.type, INPUT_TYPES)
+        _positive(c, "freq_hz", self.freq_hz)
+        _in_range(c, "level_db_spl", self.level_db_spl, -100.0, 200.0)
+        for name in ("ramp_s", "onset_s", "period_s"):
+            _finite(c, name, getattr(self, name))
+            if getattr(self, name) < 0:
+                _fail(c, name, getattr(self, name), "must be >= 0 (s)")
+        _positive(c, "click_s", self.click_s)
+        if self.period_s and self.period_s <= self.click_s:
+            _fail(c, "period_s", self.period_s, f"must exceed click_s = {self.click_s} s "
+                  "(or be 0 for a single click)")
+        _integer(c, "channel", self.channel, 0)
+        _flag(c, "loop", self.loop)
+        _flag(c, "add_noise", self.add_noise)
+        if self.path is not None and not isinstance(self.path, str):
+            _fail(c, "path", self.path, "must be a file name")
+        _as_float(self, "freq_hz", "level_db_spl", "ramp_s", "onset_s", "click_s", "period_s")
+
+
+@dataclass(frozen=True)
+class AdaptationSpec:
+    """Online adaptation of C(x) during a run (timesim.adaptation).
+
+    tau_a dC/dt = C_100(x) (1 - m/h0^2) if ``scaled`` (default), else 1 - m/h0^2;
+    m = EMA of h^2 with time constant tau_avg; h0 = target x passive RMS height
+    (C = 0, the configured [noise], spectral solver) or the explicit ``profile``.
+    ``clamp`` bounds C/C_100(x) (a fraction of friction cancelled), ``clamp_abs``
+    bounds C itself; points of the [activity] inactive band stay at C = 0.
+    """
+
+    enabled: bool = False
+    target: float = 10.0         # 1, h0 / passive RMS height
+    profile: tuple[float, ...] | None = None  # m, explicit h0 per BM point (overrides target)
+    tau_a: float = 10.0          # s, adaptation time
+    tau_avg: float = 0.1         # s, time constant of the running mean square m
+    scaled: bool = True          # rate x C_100(x) (same relative speed everywhere)
+    freeze_after: float = math.inf  # s, model time after which C is held (m still tracked)
+    clamp: tuple[float, float] | None = None      # [lo, hi] of C / C_100(x)
+    clamp_abs: tuple[float, float] | None = None  # [lo, hi] of C
+    m_init: str = "target"       # initial m: "target" (h0^2: no initial push) | "zero"
+
+    def __post_init__(self):
+        c = "AdaptationSpec"
+        _flag(c, "enabled", self.enabled)
+        _positive(c, "target", self.target)
+        if self.profile is not None:
+            object.__setattr__(self, "profile", tuple(float(v) for v in self.profile))
+            for j, v in enumerate(self.profile):
+                _positive(c, f"profile[{j}]", v)
+        _positive(c, "tau_a", self.tau_a)
+        _positive(c, "tau_avg", self.tau_avg)
+        _flag(c, "scaled", self.scaled)
+        if isinstance(self.freeze_after, bool) or not isinstance(self.freeze_after, (int, float)) \
+                or math.isnan(self.freeze_after) or self.freeze_after < 0:
+            _fail(c, "freeze_after", self.freeze_after, "must be >= 0 s (inf = never)")
+        object.__setattr__(self, "clamp", _interval(c, "clamp", self.clamp))
+        object.__setattr__(self, "clamp_abs", _interval(c, "clamp_abs", self.clamp_abs))
+        _choice(c, "m_init", self.m_init, ("target", "zero"))
+        _as_float(self, "target", "tau_a", "tau_avg", "freeze_after")
+
+
+@dataclass(frozen=True)
+class CheckpointSpec:
+    """Checkpoints of a run: full state and RNG state, every ``every`` model seconds."""
+
+    every: float = 1.0  # s (model time)
+
+    def __post_init__(self):
+        _positive("CheckpointSpec", "every", self.every)
+        _as_float(self, "every")
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """What a run records. Time-first arrays: (n_rec, n_x, M).
+
+    Every ``record_every``: C(x, t) and m(x, t) (with adaptation) and the traces
+    h(x, t) at ``traces`` = "none" | "all" | a list of positions x (m; the
+    nearest BM points). ``batch``: batch length (s) for the batch-means standard
+    error; 0 = (duration - burn_in) / 32. ``compression`` of the series: "auto" =
+    gzip (level 1 + shuffle) for everything but the traces, which are chunked but
+    stored uncompressed: noise-like traces compress by only ~1.2x, and gzip writes
+    them at ~40 MB/s, which would cost 12% of the loop for 10 traces recorded every
+    step, 50% for all points every 10 steps (benchmarks/run_io.py); "gzip", "lzf"
+    (h5py's own filter, ~95 MB/s) or "none" apply to every series.
+    """
+
+    record_every: float = 0.1   # s (C and m change on the scale tau_a; set finer for traces)
+    traces: str | tuple[float, ...] = "none"
+    float32: bool = False       # store traces as float32
+    batch: float = 0.0          # s, 0 = automatic
+    compression: str = "auto"   # series filter: "auto" | "gzip" | "lzf" | "none"
+
+    def __post_init__(self):
+        c = "OutputSpec"
+        _positive(c, "record_every", self.record_every)
+        if isinstance(self.traces, str):
+            _choice(c, "traces", self.traces, ("none", "all"))
+        else:
+            xs = tuple(self.traces)
+            if not xs:
+                _fail(c, "traces", list(xs), 'must be "none", "all" or a non-empty list of x (m)')
+            for j, v in enumerate(xs):
+                _finite(c, f"traces[{j}]", v)
+                if v < 0:
+                    _fail(c, f"traces[{j}]", v, "must be a position >= 0 (m)")
+            object.__setattr__(self, "traces", tuple(float(v) for v in xs))
+        _flag(c, "float32", self.float32)
+        _finite(c, "batch", self.batch)
+        if self.batch < 0:
+            _fail(c, "batch", self.batch, "must be >= 0 s (0 = automatic)")
+        _choice(c, "compression", self.compression, ("auto", "gzip", "lzf", "none"))
+        _as_float(self, "record_every", "batch")
+
+
 @dataclass(frozen=True)
 class Config:
     """Everything one command needs; ``text`` is the TOML source it came from."""
@@ -273,4 +485,9 @@ class Config:
     stiffness: StiffnessSpec = field(default_factory=StiffnessSpec)
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     tuning: TuningSpec = field(default_factory=TuningSpec)
+    simulation: SimulationSpec = field(default_factory=SimulationSpec)
+    input: InputSpec = field(default_factory=InputSpec)
+    adaptation: AdaptationSpec = field(default_factory=AdaptationSpec)
+    checkpoint: CheckpointSpec = field(default_factory=CheckpointSpec)
+    output: OutputSpec = field(default_factory=OutputSpec)
     text: str = ""

@@ -7,6 +7,8 @@ Phases (CARFAC style)::
     gens = member_generators(seed, 4)              # one PCG64 stream per member
     st, out = run_segment(co, st, noise=white_noise(gens, 10_000, sigma, co.dt))
     st.mean_square()                               # running <h_n^2>, (N-1, M)
+    st, out = run_segment(co, st._replace(msq=m0), noise=W, adapt=coeffs)
+                                                   # online C(x) update (timesim.adaptation)
 
 Array conventions. A point n = 0..N-1 carries ``s = 2 + m`` states (m kernel
 exponentials); point 0 is the oval window, (v_ow, d_ow, 0, ..), padded with
@@ -103,7 +105,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._stepper import StepCoeffs, _run_steps
+from ._stepper import AdaptCoeffs, StepCoeffs, _run_steps, shape_token
 from .model import Model
 from .statespace import layout, local_dynamics, pressure_matrix, segment_blocks, state_scaling
 
@@ -150,6 +152,7 @@ class State(NamedTuple):
     h2_sum: np.ndarray   # (N-1, M) m^2, sum of h_n^2 over n_sum steps (after each step)
     n_sum: int           # steps accumulated in h2_sum
     step: int            # global step index; model time = step * dt
+    msq: np.ndarray | None = None  # (N-1, M) m^2, EMA of h^2 for online adaptation
 
     @property
     def n_members(self) -> int:
@@ -357,7 +360,7 @@ def _step_input(co: StepperCoeffs, M: int, noise, pressure, n_steps) -> np.ndarr
 
 
 def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
-                n_steps=None, record_every: int = 0):
+                n_steps=None, record_every: int = 0, adapt: AdaptCoeffs | None = None):
     """Advance ``state``; returns ``(new_state, Outputs)``; ``state`` is not modified.
 
     Exactly one input: ``noise`` increments W (Pa s), shape (n_steps, M), e.g.
@@ -367,6 +370,10 @@ def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
     (n_steps,) or (n_steps + 1,), drives every member with the same input.
     ``record_every`` > 0 records h after every step whose global index is a
     multiple of it. Successive calls continue bit-identically to one long call.
+
+    ``adapt`` (:class:`timesim._stepper.AdaptCoeffs`, see :mod:`timesim.adaptation`):
+    after every step, update ``state.msq`` (required, (N-1, M)) and ``C`` by the
+    online rule of :mod:`timesim._stepper`; the new state carries both.
     """
     M = state.n_members
     u = _step_input(co, M, noise, pressure, n_steps)
@@ -387,8 +394,17 @@ def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
     rec_row[rec - k0 - 1] = np.arange(rec.size)
     X = np.array(state.X, np.float64, order="C")
     h2 = np.array(state.h2_sum, np.float64, order="C")
-    _run_steps(co.kernel, X, C, u, h2, trace, rec_row, co.per_point)
-    new = State(X, C, h2, state.n_sum + n, k0 + n)
+    msq = state.msq
+    if adapt is not None:
+        if msq is None or np.shape(msq) != C.shape:
+            raise ValueError(f"run_segment(adapt=...): State.msq has shape {np.shape(msq)}: "
+                             f"need {C.shape}")
+        C = np.array(C, np.float64, order="C")              # updated in place: own copy
+        msq = np.array(msq, np.float64, order="C")
+        adapt = AdaptCoeffs(float(adapt.a), *(_kernel_array(a) for a in adapt[1:]))
+    _run_steps(co.kernel, X, C, u, h2, trace, rec_row, shape_token(co.per_point), adapt,
+               msq if adapt is not None else None)
+    new = State(X, C, h2, state.n_sum + n, k0 + n, msq)
     return new, Outputs(trace, rec, bool(np.isfinite(X).all()))
 
 

@@ -1,0 +1,76 @@
+"""Online adaptation vs the spectral fixed point: how the gap closes with tau_a, tau_avg.
+
+Target: h0 = the RMS height of the model with C = C_100f (f = ``--f``), computed by the
+spectral solver, so that the spectral self-tuning fixed point is known exactly:
+C* = C_100f (for the derivative kernel C_100 = 1, so C* = f at every point;
+``--check-tune`` also runs timesim.tuning.self_tune with this profile to confirm it).
+Each online run starts from C = 0 with the scaled rule, lasts ``--periods`` x tau_a,
+and is averaged over its second half and over the members. Reported per setting:
+
+* ``C gap``: mean over x of <C>/C* - 1, and its RMS over x (how far single points
+  wander; at coarse N neighbouring points trade activity along soft directions);
+* ``h2 gap``: mean over x of <h^2>/h0^2 - 1 (the quantity the rule regulates), with the
+  batch-means standard error of the mean over x.
+
+    python benchmarks/adaptation_gap.py [--N 100] [--f 0.9] [--settings 1:0.1,4:0.4,...]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from timesim.config import load_config
+from timesim.freqdomain import mean_square_height
+from timesim.model import design
+from timesim.noise import noise_spectrum
+from timesim.run import run
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--N", type=int, default=100)
+    ap.add_argument("--f", type=float, default=0.9)
+    ap.add_argument("--kernel", default='type = "derivative"')
+    ap.add_argument("--dt", type=float, default=2e-5)
+    ap.add_argument("--members", type=int, default=2)
+    ap.add_argument("--periods", type=float, default=8.0, help="run length in units of tau_a")
+    ap.add_argument("--settings", default="1:0.1,4:0.1,4:0.4,16:0.4,16:1.6",
+                    help="comma list tau_a:tau_avg (s)")
+    ap.add_argument("--check-tune", action="store_true")
+    args = ap.parse_args()
+    head = f"[model]\nN = {args.N}\n[kernel]\n{args.kernel}\n"
+    ref = design(load_config(text=head + f'[activity]\ntype = "cancel"\nf = {args.f}\n'))
+    h0 = np.sqrt(mean_square_height(ref, noise_spectrum(ref.config.noise), tol=1e-6).value)
+    Cs = ref.C
+    prof = "[" + ", ".join(repr(float(v)) for v in h0) + "]"
+    print(f"N = {args.N}, kernel {args.kernel!r}, target = RMS at C_100f, f = {args.f}, "
+          f"dt = {args.dt:g} s, M = {args.members}")
+    if args.check_tune:
+        from timesim.tuning import self_tune
+        t = self_tune(design(load_config(text=head + f"[tuning]\nprofile = {prof}\ntol = 1e-4\n")))
+        print(f"self_tune from C = 0: {t.status}, max |C/C* - 1| = "
+              f"{np.abs(t.model.C / Cs - 1).max():.2e}")
+    print(f"{'tau_a':>6} {'tau_avg':>7} {'model s':>8} {'wall s':>7} {'C gap mean':>11} "
+          f"{'C gap rms':>10} {'h2 gap mean':>12} {'+-':>7}")
+    for item in args.settings.split(","):
+        tau_a, tau_avg = map(float, item.split(":"))
+        dur = args.periods * tau_a
+        text = (head + f"[adaptation]\nenabled = true\nprofile = {prof}\ntau_a = {tau_a}\n"
+                f"tau_avg = {tau_avg}\n[simulation]\ndt = {args.dt}\nduration = {dur}\n"
+                f"burn_in = {dur / 2}\nensemble = {args.members}\n[output]\n"
+                f"record_every = {max(tau_avg / 2, args.dt)}\nbatch = {max(dur / 40, 0.5)}\n")
+        t0 = time.perf_counter()
+        res = run(load_config(text=text), None, progress=False)
+        wall = time.perf_counter() - t0
+        late = res.series["adapt_t"] > dur / 2
+        gap = res.series["C"][late].mean(axis=(0, 2)) / Cs - 1
+        h2 = res.mean_square / h0 ** 2 - 1
+        se = np.sqrt(np.mean((res.mean_square_stderr / h0 ** 2) ** 2) / h2.size)
+        print(f"{tau_a:6g} {tau_avg:7g} {dur:8g} {wall:7.1f} {gap.mean():+11.4f} "
+              f"{np.sqrt(np.mean(gap ** 2)):10.4f} {h2.mean():+12.4f} {se:7.4f}")
+
+
+if __name__ == "__main__":
+    main()

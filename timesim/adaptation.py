@@ -1,0 +1,166 @@
+"""Online adaptation of the hair-cell strength C(x) during a time-domain run.
+
+Rule (MODEL.md "Self-tuning", ``[adaptation]``), per BM point and ensemble member::
+
+    tau_avg dm/dt = h^2 - m                          (running mean square of h)
+    tau_a   dC/dt = S(x) (1 - m / h0(x)^2)           S = C_100(x) (scaled, default) or 1
+
+* ``h0 = target x passive RMS``: sqrt(<h^2>) of the same mechanics with C = 0 for
+  the configured [noise], from :func:`timesim.freqdomain.mean_square_height`
+  (tol 1e-4), or the explicit ``profile`` (m).
+* ``C_100(x)``: the activity that cancels all local friction at the (self-consistent)
+  resonance, :func:`timesim.activity.cancelling_activity` with f = 1. Because
+  |C_100| spans about four decades along x and changes sign with some kernels,
+  the scaled rule gives the same relative speed everywhere (dC/C_100 = dt/tau_a
+  per unit error) and a positive error always reduces friction.
+* ``freeze_after``: C is held from that model time on (m is still tracked).
+  ``clamp`` bounds C / C_100(x), ``clamp_abs`` bounds C. Points inside the
+  [activity] inactive band are not adapted and stay at C = 0.
+
+Discretisation (the choice, and why it does not bias). The update runs inside
+the stepper's kernel after EVERY step, point by point in the back substitution
+(:mod:`timesim._stepper`), so the next step already uses the new C; it costs a
+few flops per point (no extra sweep, no Python per step). With h_{k+1} the
+displacement after step k::
+
+    m_{k+1} = m_k + a (h_{k+1}^2 - m_k),              a = 1 - exp(-dt / tau_avg)
+    C_{k+1} = clip(C_k + (dt S / tau_a) (1 - m_{k+1} / h0^2), lo, hi)
+
+The EMA is the exact discretisation of the m equation for h^2 held over each
+step (its gain at zero frequency is exactly 1, so <m> = <h^2> with no
+discretisation bias); the C update is forward Euler with step dt, whose
+error is O(dt / tau_a) ~ 1e-6 relative per tau_a (tests/test_adaptation.py
+checks both against the closed-form solution of the rule with h = 0, and the
+kernel against a per-step NumPy reference). Updating every few steps or per
+block instead would only add a lag of the block length; per-step costs
+nothing extra, so there is nothing to trade.
+
+The remaining gap to the spectral fixed point of :func:`timesim.tuning.self_tune`
+is physics of the online rule, not discretisation: m fluctuates (relative
+standard deviation ~ sqrt(tau_h / tau_avg), tau_h the correlation time of h^2),
+C follows these fluctuations on the time scale tau_a, and since <h^2> is a
+convex function of C near criticality the time average of h^2 at the mean C
+exceeds h0^2. The gap closes as tau_avg and tau_a / tau_avg grow
+(benchmarks/adaptation_gap.py measures it).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._stepper import AdaptCoeffs
+from .model import Model
+from .params import AdaptationSpec
+
+
+def cancelling_scale(model: Model) -> np.ndarray:
+    """C_100(x): the C that cancels the whole local friction at the self-consistent
+    resonance, for the model's kernel (1 per BM point; sign as the kernel requires)."""
+    from .activity import cancelling_activity
+
+    C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1.0)
+    return C
+
+
+def active_mask(model: Model) -> np.ndarray:
+    """False inside the [activity] inactive band (a L < x < b L), else True."""
+    band = model.config.activity.inactive
+    if band is None:
+        return np.ones(model.x.size, bool)
+    L = model.config.model.L
+    return ~((model.x > band[0] * L) & (model.x < band[1] * L))
+
+
+def passive_rms(model: Model, spectrum, tol: float = 1e-4) -> np.ndarray:
+    """sqrt(<h^2>) (m) of the same mechanics with C = 0 for the noise ``spectrum``."""
+    from .freqdomain import mean_square_height
+
+    passive = model.with_activity(np.zeros_like(model.C))
+    return np.sqrt(mean_square_height(passive, spectrum, tol=tol).value)
+
+
+@dataclass(frozen=True, eq=False)
+class Adaptation:
+    """Designed adaptation for one model (per BM point arrays, SI units)."""
+
+    spec: AdaptationSpec
+    h0: np.ndarray      # m, target RMS height
+    C_100: np.ndarray   # 1, friction-cancelling activity (sets the scaled rate)
+    active: np.ndarray  # bool, adapted points
+    rate: np.ndarray    # 1/s, dC/dt per unit (1 - m/h0^2): S / tau_a, 0 where inactive
+    lo: np.ndarray      # 1, lower clamp of C
+    hi: np.ndarray      # 1, upper clamp of C
+
+    def coeffs(self, dt: float, *, frozen: bool = False) -> AdaptCoeffs:
+        """Kernel coefficients for step ``dt``; ``frozen``: m tracked, C held."""
+        a = -math.expm1(-dt / self.spec.tau_avg)
+        rate = np.zeros_like(self.rate) if frozen else dt * self.rate
+        return AdaptCoeffs(a, rate, 1.0 / self.h0 ** 2, self.lo, self.hi)
+
+    def initial_msq(self, n_members: int) -> np.ndarray:
+        """(N-1, M) m^2: h0^2 (``m_init = "target"``) or 0 (``"zero"``)."""
+        m0 = self.h0 ** 2 if self.spec.m_init == "target" else np.zeros_like(self.h0)
+        return np.repeat(m0[:, None], n_members, axis=1)
+
+    def clip(self, C: np.ndarray) -> np.ndarray:
+        """C (N-1,) or (N-1, M) within the clamps (0 at inactive points)."""
+        lo = self.lo if C.ndim == 1 else self.lo[:, None]
+        hi = self.hi if C.ndim == 1 else self.hi[:, None]
+        return np.minimum(np.maximum(C, lo), hi)
+
+    def freeze_step(self, dt: float) -> int | None:
+        """First global step at which C is held (None: never)."""
+        f = self.spec.freeze_after
+        return None if not math.isfinite(f) else int(round(f / dt))
+
+
+def design_adaptation(model: Model, spec: AdaptationSpec | None = None, *, spectrum=None,
+                      h0=None, C_100=None, passive=None, tol: float = 1e-4) -> Adaptation:
+    """The :class:`Adaptation` of ``spec`` (default ``model.config.adaptation``).
+
+    ``h0``/``C_100``/``passive`` (passive RMS) may be passed precomputed, e.g. read back
+    from a run file, so that a resumed run uses bit-identical coefficients."""
+    spec = spec or model.config.adaptation
+    M = model.x.size
+    active = active_mask(model)
+    if C_100 is None:
+        C_100 = cancelling_scale(model)
+    C_100 = np.asarray(C_100, float)
+    if h0 is None:
+        if spec.profile is not None:
+            h0 = np.array(spec.profile, float)
+            if h0.shape != (M,):
+                raise ValueError(f"AdaptationSpec.profile: has {h0.size} values; need one "
+                                 f"per BM point, N - 1 = {M}")
+        else:
+            if passive is None:
+                if spectrum is None:
+                    from .noise import noise_spectrum
+                    spectrum = noise_spectrum(model.config.noise)
+                passive = passive_rms(model, spectrum, tol)
+            h0 = spec.target * np.asarray(passive, float)
+    h0 = np.asarray(h0, float)
+    if h0.shape != (M,) or not np.all(np.isfinite(h0) & (h0 > 0)):
+        raise ValueError(f"adaptation target h0: need {M} finite values > 0 (m)")
+    scale = C_100 if spec.scaled else np.ones(M)
+    rate = np.where(active, scale / spec.tau_a, 0.0)
+    lo = np.full(M, -np.inf)
+    hi = np.full(M, np.inf)
+    if spec.clamp is not None:
+        a, b = spec.clamp
+        with np.errstate(invalid="ignore"):   # inf * 0 where C_100 = 0
+            lo_r = np.nan_to_num(np.minimum(a * C_100, b * C_100), nan=0.0)
+            hi_r = np.nan_to_num(np.maximum(a * C_100, b * C_100), nan=0.0)
+        lo, hi = np.maximum(lo, lo_r), np.minimum(hi, hi_r)
+    if spec.clamp_abs is not None:
+        lo, hi = np.maximum(lo, spec.clamp_abs[0]), np.minimum(hi, spec.clamp_abs[1])
+    if np.any(lo > hi):
+        i = int(np.argmax(lo > hi))
+        raise ValueError(f"AdaptationSpec.clamp {spec.clamp} and clamp_abs {spec.clamp_abs}: "
+                         f"empty range of C at x = {model.x[i]:.4g} m "
+                         f"(C_100 = {C_100[i]:.4g})")
+    lo = np.where(active, lo, 0.0)
+    hi = np.where(active, hi, 0.0)
+    return Adaptation(spec, h0, C_100, active, rate, lo, hi)
