@@ -435,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .run import add_subcommands  # time domain: run, resume, info
     add_subcommands(sub, common)
+    from .validate import add_subcommand  # time domain vs spectral solvers
+    add_subcommand(sub, common)
     return parser
 
 
