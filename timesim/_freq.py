@@ -107,18 +107,21 @@ def _solve_at(w, args, lower, diag, upper, rhs, du2, z):
     return (rhs[0] + args.mech[6]) / (args.mech[3] * z_ow)
 
 
+@jit
+def _workspace(N):
+    """Per-thread arrays of one frequency solve: lower, diag, upper, rhs, du2, z."""
+    c = np.complex128
+    return (np.empty(N - 1, c), np.empty(N, c), np.empty(N - 1, c), np.empty(N, c),
+            np.empty(N, c), np.empty(N - 1, c))
+
+
 @jit_parallel
 def transfer(omega, args, h_out, ow_out):
     """h_n / P_ec (m/Pa) into h_out (n_w, M) and d_ow / P_ec into ow_out (n_w,)."""
     N = args.K.size + 1
     sig = args.mech[1]
     for i in prange(omega.size):
-        lower = np.empty(N - 1, np.complex128)
-        diag = np.empty(N, np.complex128)
-        upper = np.empty(N - 1, np.complex128)
-        rhs = np.empty(N, np.complex128)
-        du2 = np.empty(N, np.complex128)
-        z = np.empty(N - 1, np.complex128)
+        lower, diag, upper, rhs, du2, z = _workspace(N)
         ow_out[i] = _solve_at(omega[i], args, lower, diag, upper, rhs, du2, z)
         for n in range(N - 1):
             h_out[i, n] = rhs[n + 1] * _inv(sig * z[n])
@@ -135,12 +138,7 @@ def panel_sums(a, b, inv, rule, args, zeros, poles, gain2, k_out, g_out):
     N = args.K.size + 1
     sig = args.mech[1]
     for p in prange(a.size):
-        lower = np.empty(N - 1, np.complex128)
-        diag = np.empty(N, np.complex128)
-        upper = np.empty(N - 1, np.complex128)
-        rhs = np.empty(N, np.complex128)
-        du2 = np.empty(N, np.complex128)
-        z = np.empty(N - 1, np.complex128)
+        lower, diag, upper, rhs, du2, z = _workspace(N)
         half = 0.5 * (b[p] - a[p])
         mid = 0.5 * (b[p] + a[p])
         for n in range(N - 1):
@@ -189,11 +187,7 @@ def newton_roots(w0, step_cap, known, args, tol, max_iter, out, converged):
     f / prod (w - w_k), whose roots are the ones not yet known."""
     N = args.K.size + 1
     for i in prange(w0.size):
-        lower = np.empty(N - 1, np.complex128)
-        diag = np.empty(N, np.complex128)
-        upper = np.empty(N - 1, np.complex128)
-        rhs = np.empty(N, np.complex128)
-        z = np.empty(N - 1, np.complex128)
+        lower, diag, upper, rhs, _, z = _workspace(N)
         w = w0[i]
         converged[i] = False
         for _ in range(max_iter):
