@@ -340,14 +340,9 @@ def _check_free_response(model, co, chain, budget, progress):
 
 # --------------------------------------------------------------------------- 3: tone
 
-def _ramp(t, ramp_s):
-    if ramp_s <= 0:
-        return (t >= 0).astype(float)
-    return np.where(t < 0, 0.0, 0.5 * (1 - np.cos(np.pi * np.clip(t, 0, ramp_s) / ramp_s)))
-
-
 def _check_tone(model, co, chain, freq_hz, level_db, ramp_s, budget, progress):
     from .freqdomain import transfer_function
+    from .inputs import ramp
     from .statespace import jacobian
     from .stepper import init_state, run_segment, warped_frequency
 
@@ -369,7 +364,7 @@ def _check_tone(model, co, chain, freq_hz, level_db, ramp_s, budget, progress):
     e = Vi @ (-Hx.real)                                     # e_0 = -X_ss(0)
     bt = Vi @ chain.B
     kk = np.arange(k_r + 1)
-    r = _ramp(kk * dt, ramp_s)
+    r = ramp(kk * dt, ramp_s)
     dP = (r - 1.0) * np.cos(w * kk * dt)                    # input deviation samples / amp
     for k in range(k_r):
         e = mu * e + bt * (dt * amp * 0.5 * (dP[k] + dP[k + 1]))
@@ -390,7 +385,7 @@ def _check_tone(model, co, chain, freq_hz, level_db, ramp_s, budget, progress):
     n_steps = k_w + n_win
     memory = min(n_steps, 1.0 / max(1.0 - np.abs(mu).max(), 1e-300))
     k = np.arange(n_steps + 1)
-    P = amp * _ramp(k * dt, ramp_s) * np.cos(w * k * dt)
+    P = amp * ramp(k * dt, ramp_s) * np.cos(w * k * dt)
     st = init_state(co)
     st, _ = run_segment(co, st, pressure=P[:k_w + 1])
     st, out = run_segment(co, st, pressure=P[k_w:], record_every=1)
