@@ -117,19 +117,18 @@ def oscillating_poles(model: Model, guesses=None, *, tol: float = 1e-12) -> np.n
     """
     from .eigen import uncoupled_eigenvalues
 
-    free = 0
+    free_last = guesses is None
     if guesses is None:
         p = model.config.model
         # the OW mode is strongly coupled and far from its local resonance: start it free
         guesses = np.concatenate([uncoupled_eigenvalues(model).resonant,
                                   [-0.5 * p.xi_ow + 1j * p.w_ow]])
-        free = 1
     w0 = np.ascontiguousarray(-1j * np.asarray(guesses, complex))
     srt = np.sort(w0.real)
     gaps = np.diff(srt) if srt.size > 1 else np.array([srt[0]])
     cap = 0.5 * np.interp(w0.real, 0.5 * (srt[1:] + srt[:-1]) if srt.size > 1 else srt, gaps)
     cap = np.maximum(cap, 1e-3 * np.abs(w0))
-    if free:
+    if free_last:
         cap[-1] = np.inf
     return _merge(1j * _newton(model, w0, cap, np.zeros(0, complex), tol))
 
