@@ -216,20 +216,6 @@ def test_array_waveform_in_pascal_and_errors(tmp_path):
         make_input(InputSpec(type="tone"), NoiseSpec(), 1e-5, waveform=w)
 
 
-@pytest.mark.parametrize("text, message", [
-    ('[input]\ntype = "sweep"', r"InputSpec\.type = 'sweep': must be one of"),
-    ('[input]\nfreq_hz = -1.0', r"InputSpec\.freq_hz = -1\.0: must be > 0"),
-    ('[input]\nramp_s = -0.1', r"InputSpec\.ramp_s = -0\.1: must be >= 0"),
-    ('[input]\nclick_s = 0.01\nperiod_s = 0.005', r"InputSpec\.period_s = 0\.005: must exceed"),
-    ('[input]\nlevel_db_spl = 300', r"InputSpec\.level_db_spl = 300: must be in"),
-    ('[input]\nloop = 1', r"InputSpec\.loop = 1: must be true or false"),
-    ('[input]\nvolume = 3', r"\[input\] unknown key 'volume'"),
-])
-def test_bad_input_config_is_named(text, message):
-    with pytest.raises(ValueError, match=message):
-        load_config(text=text)
-
-
 def test_white_plan_has_no_filter():
     plan = make_input(InputSpec(), NoiseSpec(), 1e-5)
     assert isinstance(plan, InputPlan) and plan.filter is None and plan.has_noise

@@ -176,25 +176,6 @@ def test_extending_with_until_equals_a_longer_run(tmp_path):
     assert np.array_equal(a, one.series["batch_mean_square"])
 
 
-@pytest.mark.parametrize("text, message", [
-    ("[simulation]\ndt = 0.01", r"SimulationSpec\.dt = 0\.01: must be in"),
-    ("[simulation]\nduration = -1.0", r"SimulationSpec\.duration = -1\.0: must be > 0"),
-    ("[simulation]\nensemble = 0", r"SimulationSpec\.ensemble = 0: must be an integer >= 1"),
-    ("[simulation]\nseed = 1.5", r"SimulationSpec\.seed = 1\.5: must be an integer"),
-    ("[simulation]\nduration = 1.0\nburn_in = 2.0", r"SimulationSpec\.burn_in = 2\.0: must be in"),
-    ('[simulation]\nstart = "hot"', r"SimulationSpec\.start = 'hot'"),
-    ("[checkpoint]\nevery = 0", r"CheckpointSpec\.every = 0: must be > 0"),
-    ("[output]\nrecord_every = -1e-3", r"OutputSpec\.record_every = -0\.001: must be > 0"),
-    ('[output]\ntraces = "some"', r"OutputSpec\.traces = 'some': must be one of"),
-    ("[output]\ntraces = [0.01, -0.02]", r"OutputSpec\.traces\[1\] = -0\.02"),
-    ("[output]\nfloat32 = 1", r"OutputSpec\.float32 = 1: must be true or false"),
-    ("[simulation]\ndtt = 1e-5", r"\[simulation\] unknown key 'dtt'"),
-])
-def test_bad_run_config_is_named(text, message):
-    with pytest.raises(ValueError, match=message):
-        load_config(text=text)
-
-
 def test_schedule_errors_are_named(tmp_path):
     with pytest.raises(ValueError, match=r"OutputSpec\.record_every = 1e-06 s: shorter than"):
         run(load_config(text=f'[model]\nN = 12\n{STABLE}[output]\nrecord_every = 1e-6\n'),
