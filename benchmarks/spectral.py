@@ -1,7 +1,9 @@
 """Spectral solvers at N = 1000: dense vs fast stability, and the <h^2> profile.
 
-Each task runs in its own process and prints wall time and peak traced memory
-(tracemalloc: every numpy array; LAPACK's own workspace is not included); ratios compare tasks measured in this same run.
+Each task runs in its own process and prints wall time (JIT caches warmed first, on
+a smaller model) and, from a second traced run, peak memory (tracemalloc: every
+numpy array; LAPACK's own workspace is not included); ratios compare tasks
+measured in this same run.
 Usage: python benchmarks/spectral.py [--N 1000] [--lyapunov]
 (--lyapunov adds the exact covariance by Bartels-Stewart to measure the
 quadrature's achieved error; it takes minutes at N = 1000.)
@@ -36,25 +38,26 @@ def _task(name, N, kernel, activity, queue):
     from timesim.noise import noise_spectrum
 
     m = _model(N, kernel, activity)
-    # warm the JIT caches on a tiny model so compile time is not measured
-    small = _model(40, kernel, activity)
+    # warm the JIT caches on a small model so compile (or cache-load) time is not
+    # measured; above DENSE_POLES_MAX_STATES states, so that <h^2> takes the same
+    # pole-search route as at N = 1000
+    small = _model(40 if name != "mean_square" else 500, kernel, activity)
     if name == "fast":
         stability_fast(small)
     elif name == "mean_square" and stability_fast(small).stable:
         mean_square_height(small, noise_spectrum(small.config.noise))
-    tracemalloc.start()  # numpy's array allocations are traced
-    t = time.perf_counter()
-    out = {}
-    if name == "dense":
-        s = stability(modes(m))
-        out = {"stable": s.stable, "max_growth": s.max_growth}
-    elif name == "fast":
-        s = stability_fast(m)
-        out = {"stable": s.stable, "max_growth": s.max_growth}
-    elif name == "mean_square":
-        ms = mean_square_height(m, noise_spectrum(m.config.noise), tol=1e-4)
-        out = {"rel_error_estimate": float(ms.rel_error.max()), "n_evaluations": ms.n_evaluations}
-    elif name == "lyapunov":
+
+    def work():
+        if name == "dense":
+            s = stability(modes(m))
+            return {"stable": s.stable, "max_growth": s.max_growth}
+        if name == "fast":
+            s = stability_fast(m)
+            return {"stable": s.stable, "max_growth": s.max_growth}
+        if name == "mean_square":
+            ms = mean_square_height(m, noise_spectrum(m.config.noise), tol=1e-4)
+            return {"rel_error_estimate": float(ms.rel_error.max()),
+                    "n_evaluations": ms.n_evaluations}
         import numpy as np
         import scipy.linalg as sla
         from timesim.statespace import jacobian, layout, state_scaling
@@ -65,9 +68,17 @@ def _task(name, N, kernel, activity, queue):
         h = layout(m).h
         ref = np.diag(P)[h] * T[h] ** 2
         ms = mean_square_height(m, noise_spectrum(m.config.noise), tol=1e-4)
-        out = {"achieved_rel_error": float(np.max(np.abs(ms.value / ref - 1)))}
+        return {"achieved_rel_error": float(np.max(np.abs(ms.value / ref - 1)))}
+
+    # timed without tracing (tracemalloc slows every allocation), then run again
+    # traced for the peak memory
+    t = time.perf_counter()
+    out = work()
     out["seconds"] = time.perf_counter() - t
-    out["peak_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+    if name != "lyapunov":
+        tracemalloc.start()  # numpy's array allocations are traced
+        work()
+        out["peak_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
     queue.put(out)
 
 

@@ -12,7 +12,10 @@ Per frequency w the unknowns are the pressures p_0..p_{N-1} (p_N = 0):
 The OW row follows from sigma_ow Z_ow d = p_0 + G_me P_ec and the fluid condition
 -w^2 d = a_ow (p_1 - p_0); then h_n = p_n / (sigma_bm Z_n), d = (p_0 + G_me P_ec)/(sigma_ow Z_ow).
 The system is solved by Gaussian elimination with partial pivoting (LAPACK gtsv's
-algorithm): it is not diagonally dominant near the resonances.
+algorithm): it is not diagonally dominant near the resonances. Solves run J
+frequencies at once (arrays of shape (row, J)): the row recurrences are sequential
+and latency-bound, the J columns independent, so they pipeline (measured at N = 1000:
+factor and substitute 2x faster than one frequency at a time).
 Its determinant vanishes exactly at w = -i lambda for the eigenvalues lambda of J,
 which ``newton_roots`` uses to find them in O(N) per evaluation.
 """
@@ -52,32 +55,40 @@ def _nk_point(w, n, tm, gamma):
     return z1 + z2 * (z3 - gamma[n] * z4) / (z2 + z3)
 
 
+@jit(inline="always")
+def _z_ow(w, mech):
+    """Oval-window impedance w_ow^2 - w^2 + i xi_ow w (1/s^2)."""
+    return mech[5] * mech[5] - w * w + 1j * mech[4] * w
+
+
 @jit
 def _assemble(w, args, lower, diag, upper, rhs, z):
-    """Fill the tridiagonal system at frequency w (P_ec = 1 Pa); z receives Z_n."""
-    a, sig, a_ow, sig_ow, xi_ow, w_ow, G = (args.mech[0], args.mech[1], args.mech[2],
-                                            args.mech[3], args.mech[4], args.mech[5],
-                                            args.mech[6])
-    N = args.K.size + 1
-    z_ow = w_ow * w_ow - w * w + 1j * xi_ow * w
+    """Fill the J tridiagonal systems at the frequencies w (J,) (P_ec = 1 Pa), column j
+    of each (row, J) array for w[j]; z receives Z_n."""
+    a, sig, a_ow, sig_ow, w_ow, G = (args.mech[0], args.mech[1], args.mech[2],
+                                     args.mech[3], args.mech[5], args.mech[6])
+    N, J = args.K.size + 1, w.size
     s0 = a / (sig_ow * a_ow * w_ow * w_ow)
-    diag[0] = s0 * (z_ow - w * w / (sig_ow * a_ow))
-    upper[0] = -s0 * z_ow
-    rhs[0] = s0 * w * w * G / (sig_ow * a_ow)
+    for j in range(J):
+        z_ow = _z_ow(w[j], args.mech)
+        diag[0, j] = s0 * (z_ow - w[j] * w[j] / (sig_ow * a_ow))
+        upper[0, j] = -s0 * z_ow
+        rhs[0, j] = s0 * w[j] * w[j] * G / (sig_ow * a_ow)
+    nk = args.tm.shape[0] > 0
     for n in range(1, N):
-        if args.tm.shape[0]:
-            zn = _nk_point(w, n - 1, args.tm, args.C)
-        else:
-            zn = _z_point(w, n - 1, args.K, args.xi, args.C, args.c, args.r, args.scale,
-                          args.dscale)
-        z[n - 1] = zn
-        off = a * sig * zn
-        lower[n - 1] = off
-        diag[n] = w * w - 2.0 * off
-        if n < N - 1:
-            upper[n] = off
-        rhs[n] = 0.0
-    return z_ow
+        for j in range(J):
+            if nk:
+                z[n - 1, j] = _nk_point(w[j], n - 1, args.tm, args.C)
+            else:
+                z[n - 1, j] = _z_point(w[j], n - 1, args.K, args.xi, args.C, args.c,
+                                       args.r, args.scale, args.dscale)
+        for j in range(J):
+            off = a * sig * z[n - 1, j]
+            lower[n - 1, j] = off
+            diag[n, j] = w[j] * w[j] - 2.0 * off
+            if n < N - 1:
+                upper[n, j] = off
+            rhs[n, j] = 0.0
 
 
 @jit(inline="always")
@@ -89,61 +100,80 @@ def _inv(z):
 
 @jit
 def _factor_tridiagonal(lower, diag, upper, du2, piv):
-    """LU with partial pivoting in place: U in (diag, upper, du2), the multipliers in
-    lower, the row swaps in piv (1 where rows k, k+1 were swapped)."""
-    n = diag.size
+    """LU with partial pivoting in place, for J systems at once (columns of the (row, J)
+    arrays; the row recurrences are sequential, the J columns are independent and
+    pipeline): U in (diag, upper, du2) with its diagonal stored inverted (1 / U_kk),
+    the multipliers in lower, the row swaps in piv (1 where rows k, k+1 were swapped)."""
+    n, J = diag.shape
     for k in range(n - 1):
-        du2[k] = 0.0
-        if abs(diag[k].real) + abs(diag[k].imag) >= abs(lower[k].real) + abs(lower[k].imag):
-            piv[k] = 0
-            m = lower[k] * _inv(diag[k])
-            diag[k + 1] -= m * upper[k]
-        else:
-            piv[k] = 1
-            m = diag[k] * _inv(lower[k])
-            diag[k] = lower[k]
-            t = diag[k + 1]
-            diag[k + 1] = upper[k] - m * t
-            if k < n - 2:
-                du2[k] = upper[k + 1]
-                upper[k + 1] = -m * upper[k + 1]
-            upper[k] = t
-        lower[k] = m
+        for j in range(J):
+            du2[k, j] = 0.0
+            d, lo = diag[k, j], lower[k, j]
+            if abs(d.real) + abs(d.imag) >= abs(lo.real) + abs(lo.imag):
+                piv[k, j] = 0
+                inv = _inv(d)
+                m = lo * inv
+                diag[k + 1, j] -= m * upper[k, j]
+            else:
+                piv[k, j] = 1
+                inv = _inv(lo)
+                m = d * inv
+                t = diag[k + 1, j]
+                diag[k + 1, j] = upper[k, j] - m * t
+                if k < n - 2:
+                    du2[k, j] = upper[k + 1, j]
+                    upper[k + 1, j] = -m * upper[k + 1, j]
+                upper[k, j] = t
+            diag[k, j] = inv
+            lower[k, j] = m
+    for j in range(J):
+        diag[n - 1, j] = _inv(diag[n - 1, j])
 
 
 @jit
 def _substitute(lower, diag, upper, du2, piv, rhs):
-    """Solve in place (solution in rhs) with the factors of ``_factor_tridiagonal``."""
-    n = diag.size
+    """Solve the J systems in place (solutions in the columns of rhs) with the factors
+    of ``_factor_tridiagonal``."""
+    n, J = diag.shape
     for k in range(n - 1):
-        if piv[k]:
-            t = rhs[k]
-            rhs[k] = rhs[k + 1]
-            rhs[k + 1] = t
-        rhs[k + 1] -= lower[k] * rhs[k]
-    rhs[n - 1] *= _inv(diag[n - 1])
-    if n > 1:
-        rhs[n - 2] = (rhs[n - 2] - upper[n - 2] * rhs[n - 1]) * _inv(diag[n - 2])
+        for j in range(J):
+            if piv[k, j]:
+                t = rhs[k, j]
+                rhs[k, j] = rhs[k + 1, j]
+                rhs[k + 1, j] = t
+            rhs[k + 1, j] -= lower[k, j] * rhs[k, j]
+    for j in range(J):
+        rhs[n - 1, j] *= diag[n - 1, j]
+        if n > 1:
+            rhs[n - 2, j] = (rhs[n - 2, j] - upper[n - 2, j] * rhs[n - 1, j]) * diag[n - 2, j]
     for k in range(n - 3, -1, -1):
-        rhs[k] = (rhs[k] - upper[k] * rhs[k + 1] - du2[k] * rhs[k + 2]) * _inv(diag[k])
+        for j in range(J):
+            rhs[k, j] = (rhs[k, j] - upper[k, j] * rhs[k + 1, j]
+                         - du2[k, j] * rhs[k + 2, j]) * diag[k, j]
 
 
 @jit
-def _solve_at(w, args, lower, diag, upper, rhs, du2, piv, z):
-    """Pressures (in rhs) and Z_n (in z) at w, the factors kept for ``_substitute``;
-    returns d_ow per Pa of P_ec."""
-    z_ow = _assemble(w, args, lower, diag, upper, rhs, z)
+def _solve_at(w, args, lower, diag, upper, rhs, du2, piv, z, ow):
+    """Pressures (in the columns of rhs) and Z_n (in z) at the J frequencies w, the
+    factors kept for ``_substitute``; ow receives d_ow per Pa of P_ec."""
+    _assemble(w, args, lower, diag, upper, rhs, z)
     _factor_tridiagonal(lower, diag, upper, du2, piv)
     _substitute(lower, diag, upper, du2, piv, rhs)
-    return (rhs[0] + args.mech[6]) / (args.mech[3] * z_ow)
+    for j in range(w.size):
+        ow[j] = (rhs[0, j] + args.mech[6]) / (args.mech[3] * _z_ow(w[j], args.mech))
 
 
 @jit
-def _workspace(N):
-    """Per-thread arrays of one frequency solve: lower, diag, upper, rhs, du2, piv, z."""
+def _workspace(N, J):
+    """Per-thread arrays of J simultaneous solves, each (row, J): lower, diag, upper,
+    rhs, du2, piv, z, and ow (J,)."""
     c = np.complex128
-    return (np.empty(N - 1, c), np.empty(N, c), np.empty(N - 1, c), np.empty(N, c),
-            np.empty(N, c), np.empty(N, np.int8), np.empty(N - 1, c))
+    return (np.empty((N - 1, J), c), np.empty((N, J), c), np.empty((N - 1, J), c),
+            np.empty((N, J), c), np.empty((N, J), c), np.empty((N, J), np.int8),
+            np.empty((N - 1, J), c), np.empty(J, c))
+
+
+BATCH = 8  # frequencies solved together by ``transfer``
 
 
 @jit_parallel
@@ -151,11 +181,15 @@ def transfer(omega, args, h_out, ow_out):
     """h_n / P_ec (m/Pa) into h_out (n_w, M) and d_ow / P_ec into ow_out (n_w,)."""
     N = args.K.size + 1
     sig = args.mech[1]
-    for i in prange(omega.size):
-        lower, diag, upper, rhs, du2, piv, z = _workspace(N)
-        ow_out[i] = _solve_at(omega[i], args, lower, diag, upper, rhs, du2, piv, z)
-        for n in range(N - 1):
-            h_out[i, n] = rhs[n + 1] * _inv(sig * z[n])
+    for b in prange((omega.size + BATCH - 1) // BATCH):
+        i0 = b * BATCH
+        w = omega[i0:min(i0 + BATCH, omega.size)]
+        lower, diag, upper, rhs, du2, piv, z, ow = _workspace(N, w.size)
+        _solve_at(w, args, lower, diag, upper, rhs, du2, piv, z, ow)
+        for j in range(w.size):
+            ow_out[i0 + j] = ow[j]
+            for n in range(N - 1):
+                h_out[i0 + j, n] = rhs[n + 1, j] * _inv(sig * z[n, j])
 
 
 @jit(inline="always")
@@ -171,30 +205,47 @@ def _node(a, b, x, inv):
     return w, s
 
 
+@jit
+def _panel_nodes(a, b, inv, rule, zeros, poles, gain2, w, s):
+    """Nodes w (rad/s) of panel [a, b] and their weights' common factor s = dw/dx |F|^2."""
+    for j in range(rule.shape[1]):
+        w[j], s[j] = _node(a, b, rule[0, j], inv)
+        s[j] *= _filter_gain2(w[j], zeros, poles, gain2)
+
+
 @jit_parallel
-def panel_sums(a, b, inv, rule, args, zeros, poles, gain2, k_out, g_out):
-    """Per panel [a_p, b_p]: Kronrod and Gauss sums of |F(iw)|^2 |H_n(w)|^2 dw.
+def panel_sums(a, b, inv, rule, args, zeros, poles, gain2, k_out, e_out):
+    """Per panel [a_p, b_p]: the Kronrod sum K of |F(iw)|^2 |H_n(w)|^2 dw and its error
+    estimate (QUADPACK's: d = |K - G| against the embedded Gauss sum G, scaled as
+    |K| min(1, (200 d / |K|)^1.5), never above d).
 
     rule (3, 15): nodes in [-1, 1], Kronrod weights, Gauss weights (0 off the Gauss
     nodes). With inv > 0 the panel variable is t and w = inv / t (dw = inv dt / t^2),
-    for the tail [inv, inf). k_out, g_out have shape (n_panels, M).
+    for the tail [inv, inf). k_out, e_out have shape (n_panels, M). The 15 nodes of a
+    panel are solved together.
     """
-    N = args.K.size + 1
+    N, J = args.K.size + 1, rule.shape[1]
     sig = args.mech[1]
     for p in prange(a.size):
-        lower, diag, upper, rhs, du2, piv, z = _workspace(N)
+        lower, diag, upper, rhs, du2, piv, z, ow = _workspace(N, J)
+        w, s = np.empty(J), np.empty(J)
+        _panel_nodes(a[p], b[p], inv, rule, zeros, poles, gain2, w, s)
+        for j in range(J):
+            s[j] /= sig * sig
+        _solve_at(w, args, lower, diag, upper, rhs, du2, piv, z, ow)
         for n in range(N - 1):
-            k_out[p, n] = 0.0
-            g_out[p, n] = 0.0
-        for j in range(rule.shape[1]):
-            w, s = _node(a[p], b[p], rule[0, j], inv)
-            _solve_at(w, args, lower, diag, upper, rhs, du2, piv, z)
-            s *= _filter_gain2(w, zeros, poles, gain2)
-            for n in range(N - 1):
-                hn = rhs[n + 1] * _inv(sig * z[n])
-                v = s * (hn.real * hn.real + hn.imag * hn.imag)
-                k_out[p, n] += rule[1, j] * v
-                g_out[p, n] += rule[2, j] * v
+            kn, gn = 0.0, 0.0
+            for j in range(J):  # |h_n|^2 = |p_n|^2 / (sigma |Z_n|)^2
+                pn, zn = rhs[n + 1, j], z[n, j]
+                v = s[j] * (pn.real * pn.real + pn.imag * pn.imag) / (
+                    zn.real * zn.real + zn.imag * zn.imag)
+                kn += rule[1, j] * v
+                gn += rule[2, j] * v
+            d = abs(kn - gn)
+            if kn > 0.0:
+                d = min(d, kn * min(1.0, (200.0 * d / kn) ** 1.5))
+            k_out[p, n] = kn
+            e_out[p, n] = d
 
 
 @jit_parallel
@@ -208,75 +259,84 @@ def panel_sums_jvp(a, b, inv, rule, args, zeros, poles, gain2, V, out):
     factors. From h_n = p_n / (sigma Z_n): dh_n = (dp_n / sigma - h_n g~_n V_n) / Z_n,
     and d|h_n|^2 = 2 Re(conj(h_n) dh_n). Panels and variable as in ``panel_sums``.
     """
-    N = args.K.size + 1
+    N, J = args.K.size + 1, rule.shape[1]
     a_bm, sig = args.mech[0], args.mech[1]
     for p in prange(a.size):
-        lower, diag, upper, rhs, du2, piv, z = _workspace(N)
-        g = np.empty(N - 1, np.complex128)
-        dp = np.empty(N, np.complex128)
+        lower, diag, upper, rhs, du2, piv, z, ow = _workspace(N, J)
+        w, s = np.empty(J), np.empty(J)
+        g = np.empty((N - 1, J), np.complex128)
+        dp = np.empty((N, J), np.complex128)
+        _panel_nodes(a[p], b[p], inv, rule, zeros, poles, gain2, w, s)
+        _solve_at(w, args, lower, diag, upper, rhs, du2, piv, z, ow)
         for n in range(N - 1):
-            for j in range(V.shape[1]):
-                out[p, n, j] = 0.0
-        for i in range(rule.shape[1]):
-            w, s = _node(a[p], b[p], rule[0, i], inv)
-            _solve_at(w, args, lower, diag, upper, rhs, du2, piv, z)
-            s *= 2.0 * rule[1, i] * _filter_gain2(w, zeros, poles, gain2)
+            for i in range(J):
+                g[n, i] = _g_point(w[i], n, args.c, args.r, args.scale, args.dscale)
+        for d in range(V.shape[1]):
+            for i in range(J):
+                dp[0, i] = 0.0
+            for n in range(1, N):
+                for i in range(J):
+                    right = rhs[n + 1, i] if n < N - 1 else 0.0
+                    dp[n, i] = -V[n - 1, d] * a_bm * sig * g[n - 1, i] * (
+                        rhs[n - 1, i] - 2.0 * rhs[n, i] + right)
+            _substitute(lower, diag, upper, du2, piv, dp)
             for n in range(N - 1):
-                g[n] = _g_point(w, n, args.c, args.r, args.scale, args.dscale)
-            for j in range(V.shape[1]):
-                dp[0] = 0.0
-                for n in range(1, N):
-                    right = rhs[n + 1] if n < N - 1 else 0.0
-                    dp[n] = -V[n - 1, j] * a_bm * sig * g[n - 1] * (
-                        rhs[n - 1] - 2.0 * rhs[n] + right)
-                _substitute(lower, diag, upper, du2, piv, dp)
-                for n in range(N - 1):
-                    iz = _inv(z[n])
-                    hn = rhs[n + 1] * iz / sig
-                    dh = (dp[n + 1] / sig - hn * g[n] * V[n, j]) * iz
-                    out[p, n, j] += s * (hn.real * dh.real + hn.imag * dh.imag)
+                acc = 0.0
+                for i in range(J):
+                    iz = _inv(z[n, i])
+                    hn = rhs[n + 1, i] * iz / sig
+                    dh = (dp[n + 1, i] / sig - hn * g[n, i] * V[n, d]) * iz
+                    acc += 2.0 * rule[1, i] * s[i] * (hn.real * dh.real + hn.imag * dh.imag)
+                out[p, n, d] = acc
 
 
 @jit
-def _log_det(w, args, lower, diag, upper, rhs, z):
-    """log det of the system at complex w as (real log of scale factors, complex
-    remainder): three-term recurrence theta_k = d_k theta_{k-1} - l_{k-1} u_{k-1}
-    theta_{k-2}, renormalised by |theta_k| at every row (no pivots, no overflow)."""
+def _log_det(w, args, lower, diag, upper, rhs, z, log_scale, cur):
+    """log det of the J systems at complex w (J,) as (real log of scale factors, complex
+    remainder) into log_scale, cur: three-term recurrence theta_k = d_k theta_{k-1} -
+    l_{k-1} u_{k-1} theta_{k-2}, renormalised by |theta_k| at every row (no pivots, no
+    overflow); cur[j] = 0 if theta hits 0 exactly."""
     _assemble(w, args, lower, diag, upper, rhs, z)
-    prev, cur = 1.0 + 0j, diag[0]
-    log_scale = 0.0
-    for n in range(1, diag.size):
-        nxt = diag[n] * cur - lower[n - 1] * upper[n - 1] * prev
-        a = abs(nxt)
-        if a == 0.0:
-            return log_scale, 0j
-        prev, cur = cur / a, nxt / a
-        log_scale += np.log(a)
-    return log_scale, cur
+    J = w.size
+    prev = np.ones(J, np.complex128)
+    for j in range(J):
+        cur[j] = diag[0, j]
+        log_scale[j] = 0.0
+    for n in range(1, diag.shape[0]):
+        for j in range(J):
+            nxt = diag[n, j] * cur[j] - lower[n - 1, j] * upper[n - 1, j] * prev[j]
+            a = abs(nxt)
+            if a == 0.0:
+                prev[j], cur[j] = 0.0, 0.0
+            else:
+                prev[j], cur[j] = cur[j] / a, nxt / a
+                log_scale[j] += np.log(a)
 
 
 @jit_parallel
 def newton_roots(w0, step_cap, known, args, tol, max_iter, out, converged):
     """Newton on f = det of the scaled frequency-domain system from each complex w0[i]:
-    step = -f / f' with f' a central difference over +-eps = 1e-7 |w|, evaluated as
-    ratios f(w +- eps) / f(w) from log det (valid also within eps of the root). Steps
-    are capped at step_cap[i] (rad/s) so that each start stays with its nearest root.
-    Roots in ``known`` (and their mirrors -conj(w)) are deflated: Newton then runs on
-    f / prod (w - w_k), whose roots are the ones not yet known."""
+    step = -f / f' with f'/f a forward difference over eps = 1e-7 |w|, evaluated as
+    the ratio f(w + eps) / f(w) from log det (valid also within eps of the root; the
+    O(eps) error of f' slows convergence negligibly and does not move the root).
+    Steps are capped at step_cap[i] (rad/s) so that each start stays with its nearest
+    root. Roots in ``known`` (and their mirrors -conj(w)) are deflated: Newton then
+    runs on f / prod (w - w_k), whose roots are the ones not yet known."""
     N = args.K.size + 1
     for i in prange(w0.size):
-        lower, diag, upper, rhs, _, _, z = _workspace(N)
+        lower, diag, upper, rhs, _, _, z, _ = _workspace(N, 2)
+        ws, ls, ts = np.empty(2, np.complex128), np.empty(2), np.empty(2, np.complex128)
         w = w0[i]
         converged[i] = False
         for _ in range(max_iter):
             eps = 1e-7 * abs(w)
-            s0, t0 = _log_det(w, args, lower, diag, upper, rhs, z)
+            ws[0], ws[1] = w, w + eps
+            _log_det(ws, args, lower, diag, upper, rhs, z, ls, ts)
+            s0, t0 = ls[0], ts[0]
             if t0 == 0:
                 converged[i] = True
                 break
-            sp, tp = _log_det(w + eps, args, lower, diag, upper, rhs, z)
-            sm, tm = _log_det(w - eps, args, lower, diag, upper, rhs, z)
-            dlog = (np.exp(sp - s0) * (tp / t0) - np.exp(sm - s0) * (tm / t0)) / (2.0 * eps)
+            dlog = (np.exp(ls[1] - s0) * (ts[1] / t0) - 1.0) / eps
             for k in range(known.size):
                 dlog -= 1.0 / (w - known[k]) + 1.0 / (w + np.conj(known[k]))
             if dlog == 0:

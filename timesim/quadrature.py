@@ -49,13 +49,6 @@ MAX_PANEL_VALUES = 1e8  # panels x points kept at most (0.8 GB of float32 sums)
 NODES_PER_PANEL = RULE.shape[1]
 
 
-def _err_estimate(k, g):
-    d = np.abs(k - g)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scaled = np.abs(k) * np.minimum(1.0, (200 * d / np.abs(k)) ** 1.5)
-    return np.where(np.abs(k) > 0, np.minimum(scaled, d), d)
-
-
 def initial_panels(poles, w_max, *, band=None, kappa=8.0, n_bg=40.0):
     """Panel edges (rad/s) from the node density rho(w) described in the module doc.
 
@@ -124,17 +117,16 @@ def integrate(args: _freq.FreqArgs, spectrum, edges, w_max, *, tol=1e-4,
         max_panels = max(10_000, int(MAX_PANEL_VALUES // max(M, 1)))
 
     def evaluate(a, b, inv):
-        K = np.empty((a.size, M))
-        G = np.empty((a.size, M))
+        K = np.empty((min(chunk, a.size), M))   # float64 sums of one chunk of panels
+        E = np.empty_like(K)
         Ks = np.empty((a.size, M), np.float32)
         Es = np.empty((a.size, M), np.float32)
         tot = np.zeros(M)
         err = np.zeros(M)
         for j in range(0, a.size, chunk):
             s = slice(j, j + chunk)
-            k, g = K[s], G[s]
-            _freq.panel_sums(a[s], b[s], inv, RULE, args, zeros, poles, gain2, k, g)
-            e = _err_estimate(k, g)
+            k, e = K[:a[s].size], E[:a[s].size]
+            _freq.panel_sums(a[s], b[s], inv, RULE, args, zeros, poles, gain2, k, e)
             tot += k.sum(axis=0)
             err += e.sum(axis=0)
             Ks[s], Es[s] = k, e
