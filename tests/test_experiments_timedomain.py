@@ -93,8 +93,11 @@ def test_unstable_growth_caught_and_rate_matches_eigenvalue(quick):
     exp, mea, err = d["expected"], d["measured"], d["error_re"]
     assert exp.size >= 1 and exp[0].real > 0
     assert np.all(d["growing_extended"])
-    assert np.all(np.abs(mea.real - exp.real) <= N_SIGMA * err), \
-        np.abs(mea.real - exp.real) / err
+    # the two-halves spread can fall to roundoff (1e-12 1/s), below the accuracy of
+    # the eigenvalues themselves (~1e-12..1e-10 relative to |lambda|, see
+    # test_tuning's 1e-9 bound), so the error bar has that floor
+    bar = N_SIGMA * err + 1e-10 * np.abs(exp)
+    assert np.all(np.abs(mea.real - exp.real) <= bar), np.abs(mea.real - exp.real) / bar
     # the blow-up came from growth: the last recorded RMS is far above the first minimum
     rms = d["rms_over_x"]
     assert rms[-1] > 1e3 * rms.min()

@@ -110,6 +110,11 @@ def test_quadrature_panel_limit_fails_clearly(model_factory):
     with pytest.raises(RuntimeError, match=r"not converged with \d+ panels \(limit 8;"):
         quadrature.integrate(freq_args(m), noise_spectrum(NoiseSpec(level=1e-3)), edges,
                              w_max, tol=1e-8, max_panels=8)
+    # an initial grid already over budget is refused before anything is allocated
+    fine = np.linspace(0.0, w_max, 20)
+    with pytest.raises(RuntimeError, match=r"initial grid needs 19 panels \(limit 8,"):
+        quadrature.integrate(freq_args(m), noise_spectrum(NoiseSpec(level=1e-3)), fine,
+                             w_max, max_panels=8)
 
 
 def test_mean_square_scales_with_level_squared(model_factory):

@@ -89,10 +89,16 @@ class MeanSquare(NamedTuple):
     panels: tuple          # final quadrature panels (a, b, w_max), for mean_square_jvp
 
 
+def resonance_net_friction(model: Model) -> np.ndarray:
+    """u_n = Xi_net(x_n, w_res(x_n)) = Im Z / (xi_n w_res) (1, signed): the local net
+    friction at resonance, 1 when passive, 1 - f under C_100f."""
+    z = _impedance_at(model, model.w_res[None, :])[0]
+    return z.imag / (model.xi * model.w_res)
+
+
 def local_half_width(model: Model) -> np.ndarray:
     """gamma_n = |Im Z(x_n, w_res)| / (2 w_res) (rad/s): half-width of the local resonance."""
-    z = _impedance_at(model, model.w_res[None, :])[0]
-    return np.abs(z.imag) / (2 * model.w_res)
+    return 0.5 * model.xi * np.abs(resonance_net_friction(model))
 
 
 DENSE_POLES_MAX_STATES = 1200  # up to this state size all eigenvalues come from dense eig

@@ -3,42 +3,51 @@
 The fixed point is that of  C <- C + step S (1 - <h^2>/h0^2)  (MODEL.md), with
 <h^2> from the frequency-domain solver (infinite time-scale separation). A
 uniform S is useless (|C_100| spans four decades and changes sign with the
-kernel), so the update is a damped Newton step on the local net friction
-u(x) = Xi_net(x, w_res), using the near-local law <h^2> ~ 1/u of a sharp
-resonance:
+kernel), so the update is a damped Newton step on the effective friction
+v = u + s, where u(x) = Xi_net(x, w_res) is the local net friction at resonance
+(signed; 1 passive, 1 - f under C_100f) and s(x) >= 0 an offset, using the law
+<h^2> ~ 1/(u + s) of a sharp resonance whose damping the activity cannot fully
+cancel:
 
-    u <- u (<h^2> / h0^2)^step,    C <- C_100f with f = 1 - u  (self-consistent w_res),
+    v <- v (<h^2> / h0^2)^step,    C <- C_100f with f = 1 - u  (self-consistent w_res),
 
-i.e. the rule above with S = u C_100 h0^2/<h^2> for that law; u changes by at
-most a factor 10 per iteration and stays below ``U_MAX`` (u > 1: C adds
-friction, which the apex points can need when their neighbours are active). The
-fluid coupling makes the true sensitivity differ from that law (measured at
-N = 200, C_95: d log<h_n^2>/d log u_n ~ -0.05..-0.1, with a tail over ~50
-neighbours summing to ~-0.3), so this step is damped, ``step`` = 0.5 by default,
-and each point's step shrinks by 0.7 (down to step/64) whenever its residual
-grows by more than 2% without changing sign, recovering by 1/0.9 per iteration
-otherwise (never above ``step``). It brings the residual down from far away but
-converges slowly and, alone, can drift at the apex once the rest has converged.
+i.e. the rule above with S = v C_100 h0^2/<h^2> for that law. s is re-fitted
+every iteration through the passive state and the current one
+(:func:`_friction_offset`); it changes the path, not the fixed point. With s = 0
+(the isolated law <h^2> ~ 1/u) u could never cross 0, and at N = 1000 the 10x
+target stalled with u ~ 1e-6 at 120 points and <h^2>/h0^2 = 0.36 there; the
+10x fixed point in fact has u < 0 (C > C_100) over most of the cochlea, stable
+because the coupled modes' damping is not the local one. v changes by at most a
+factor 10 per iteration and u stays below ``U_MAX`` (u > 1: C adds friction,
+which the apex points can need when their neighbours are active). The fluid
+coupling makes the true sensitivity differ from that law (measured at N = 200,
+C_95: d log<h_n^2>/d log u_n ~ -0.05..-0.1, with a tail over ~50 neighbours
+summing to ~-0.3), so this step is damped, ``step`` = 0.5 by default, and each
+point's step shrinks by 0.7 (down to step/64) whenever its residual grows by
+more than 2% without changing sign, recovering by 1/0.9 per iteration otherwise
+(never above ``step``). It brings the residual down from far away but converges
+slowly.
 
 Once the residual is below ``NEWTON_BELOW`` the iteration switches to inexact
-Newton-Krylov on F = log(<h^2>/h0^2) = 0 in the variables z = log u, in which
-the isolated-resonance law is linear (F ~ -z): GMRES (at most ``NEWTON_KRYLOV``
-products, relative residual eta by Eisenstat-Walker, 0.05 <= eta <= 0.3) with
-EXACT Jacobian-vector products from :func:`timesim.freqdomain.mean_square_jvp`
-(one more tridiagonal substitution per quadrature node) times dC/dz (local).
-Each point's log u may fall by at most ``Z_STEP`` and u rise to ``U_MAX``; the
-new C is C_100f with f = 1 - u, as in the far phase. Steps are backtracked (1,
-1/2, .. 1/32) until the model is stable and ||F||_2 decreases; if that fails, a
-fixed-point step is taken and the next Newton step gets a Levenberg shift
-(``MU_MIN``, x4 per failure, halved per success). The inexact solve also
-regularises: rough components of u that the smoothing Jacobian barely sees are
-left alone.
+Newton-Krylov on F = log(<h^2>/h0^2) = 0 in the variables z = log v (s frozen
+during the step), in which the resonance law is linear (F ~ -z): GMRES (at most
+``NEWTON_KRYLOV`` products, relative residual eta by Eisenstat-Walker,
+0.05 <= eta <= 0.3) with EXACT Jacobian-vector products from
+:func:`timesim.freqdomain.mean_square_jvp` (one more tridiagonal substitution
+per quadrature node) times dC/dz (local). Each point's log v may fall by at
+most ``Z_STEP`` and u rise to ``U_MAX``; the new C is C_100f with f = 1 - u, as
+in the far phase. Steps are backtracked (1, 1/2, .. 1/32) until the model is
+stable and ||F||_2 decreases; if that fails, a fixed-point step is taken and the
+next Newton step gets a Levenberg shift (``MU_MIN``, x4 per failure, halved per
+success). The inexact solve also regularises: rough components that the
+smoothing Jacobian barely sees are left alone.
 
 A stability guard rejects an update that makes any oscillating mode grow
 (extended modes from the fast eigen path, every localized one from the pole
 search of the quadrature); the eigenvalues of each iterate start the pole
 search of the next. Points in the inactive band keep C = 0 and are left out of
-the residual.
+the residual. A point whose effective friction reaches ``V_MIN`` below its
+target stops the iteration as "stalled: target unreachable".
 """
 from __future__ import annotations
 
@@ -47,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .activity import cancelling_activity
-from .freqdomain import (local_half_width, mean_square_height, mean_square_jvp,
+from .freqdomain import (mean_square_height, mean_square_jvp, resonance_net_friction,
                          resonance_poles)
 from .model import Model
 from .noise import NoiseSpectrum, noise_spectrum
@@ -89,6 +98,7 @@ def _evaluate(model: Model, spectrum, tol, previous):
     return poles, mean_square_height(model, spectrum, tol=tol, poles=poles)
 
 
+V_MIN = 1e-6          # floor of the effective friction u + offset (below: "stalled")
 NEWTON_BELOW = 0.3    # residual below which Newton-Krylov steps take over
 NEWTON_KRYLOV = 20    # at most this many Jacobian-vector products per Newton step
 NEWTON_BACKTRACK = 6  # step fractions tried: 1, 1/2, .., 1/32
@@ -102,10 +112,25 @@ def _activity_at(model, u):
     return cancelling_activity(model.K, model.xi, model.terms, model.x, 1.0 - u)[0]
 
 
-def _newton_step(model, spectrum, ms, h0, active, eta, mu):
-    """Inexact Newton step dz in z = log u (u the local net friction) for
-    F = log(<h^2>/h0^2) = 0 on the active points; in z the isolated-resonance law
-    is linear (F ~ -z), so the linear model holds over much larger steps than in C.
+def _friction_offset(u, R):
+    """Per-point offset s >= 0 of the effective friction v = u + s, from the law
+    <h^2> ~ 1 / (u + s) fitted through the passive state (u = 1) and the current one
+    (u, R = <h^2> / <h^2>_passive): s = (1 - R u) / (R - 1). s is the part of a mode's
+    damping that local activity does not cancel (the fluid coupling spreads each
+    mode over neighbours whose Xi_net differs from its own at the coupled mode's
+    frequency); with s > 0 the iteration may ask for u < 0 (C > C_100), which the
+    stability guard then accepts only if no mode grows. Points that the activity
+    has barely moved (R < 2) get s = 0."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (1.0 - R * u) / (R - 1.0)
+    return np.where(R >= 2.0, np.clip(np.nan_to_num(s), 0.0, 1.0), 0.0)
+
+
+def _newton_step(model, spectrum, ms, h0, active, eta, mu, offset):
+    """Inexact Newton step dz in z = log(u + s) (u the local net friction, s the
+    offset of :func:`_friction_offset`, frozen during the step) for
+    F = log(<h^2>/h0^2) = 0 on the active points; in z the resonance law is linear
+    (F ~ -z), so the linear model holds over much larger steps than in C.
     GMRES on (J_C Q - mu I) dz = -F with exact products J_C v
     (:func:`mean_square_jvp`) and Q = dC/dz per point (a finite difference of
     C_100f, which is local). ``mu`` > 0 (Levenberg style) bends the step toward the
@@ -113,18 +138,19 @@ def _newton_step(model, spectrum, ms, h0, active, eta, mu):
     from scipy.sparse.linalg import LinearOperator, gmres
 
     idx = np.flatnonzero(active)
-    u = 2.0 * local_half_width(model) / model.xi
-    Q = (_activity_at(model, u * np.exp(Z_EPS)) - model.C)[idx] / Z_EPS
+    v = resonance_net_friction(model) + offset
+    Q = (_activity_at(model, v * np.exp(Z_EPS) - offset) - model.C)[idx] / Z_EPS
     F = np.log(ms.value[idx] / h0[idx] ** 2)
 
-    def matvec(v):
+    def matvec(x):
         dC = np.zeros(model.x.size)
-        dC[idx] = Q * np.ravel(v)
-        return mean_square_jvp(model, spectrum, ms, dC)[idx] / ms.value[idx] - mu * v
+        dC[idx] = Q * np.ravel(x)
+        return mean_square_jvp(model, spectrum, ms, dC)[idx] / ms.value[idx] - mu * x
 
     op = LinearOperator((idx.size, idx.size), matvec=matvec, dtype=float)
     dz, _ = gmres(op, -F, rtol=eta, atol=0.0, restart=NEWTON_KRYLOV, maxiter=1)
-    return u, np.clip(dz, -Z_STEP, np.log(U_MAX / np.maximum(u[idx], 1e-300)))
+    top = np.log((U_MAX + offset[idx]) / np.maximum(v[idx], 1e-300))
+    return v, np.clip(dz, -Z_STEP, top)
 
 
 def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: float = 1e-4,
@@ -140,8 +166,9 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
         if h0.shape != model.x.shape:
             raise ValueError(f"TuningSpec.profile: has {h0.size} values; need N - 1 = "
                              f"{model.x.size}")
-    else:
-        h0 = spec.target * np.sqrt(passive_mean_square(model, spectrum, quad_tol))
+    passive = passive_mean_square(model, spectrum, quad_tol)
+    if spec.profile is None:
+        h0 = spec.target * np.sqrt(passive)
     band = model.config.activity.inactive
     L = model.config.model.L
     active = np.ones(model.x.size, bool) if band is None else \
@@ -163,18 +190,21 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
             break
         if it == spec.max_iter:
             break
-        u = 2.0 * local_half_width(model) / model.xi
-        stuck = active & (u < 1e-6) & (ratio < 1 - spec.tol)
+        u = resonance_net_friction(model)
+        # effective friction v = u + offset, kept >= V_MIN
+        offset = np.maximum(_friction_offset(u, ms.value / passive), V_MIN - u)
+        stuck = active & (u + offset <= V_MIN * (1 + 1e-9)) & (ratio < 1 - spec.tol)
         if stuck.any():
             status = (f"stalled: target unreachable at {stuck.sum()} point(s) (first x = "
-                      f"{model.x[stuck][0]:.4g} m): the local net friction is ~0 there and "
-                      f"<h^2>/h0^2 is only {ratio[stuck].min():.3g}; the fluid coupling "
+                      f"{model.x[stuck][0]:.4g} m): the effective net friction is ~0 there "
+                      f"and <h^2>/h0^2 is only {ratio[stuck].min():.3g}; the fluid coupling "
                       "damps these modes (typical of coarse grids)")
             break
         it += 1
         found = None
         if residual < NEWTON_BELOW:
-            found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu)
+            found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu,
+                                offset)
             if found is not None:
                 n_newton += 1
                 model, (poles, ms) = found
@@ -193,7 +223,8 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
         while found is None and scale >= 1e-3:
             # at most a factor 10 per iteration; u > 1 (C adding friction) is allowed,
             # since near the apex the neighbours' activity alone can exceed the target
-            u_new = np.minimum(u * np.clip(np.exp(scale * steps * g), 0.1, 10.0), U_MAX)
+            v_new = (u + offset) * np.clip(np.exp(scale * steps * g), 0.1, 10.0)
+            u_new = np.minimum(v_new - offset, U_MAX)
             try:
                 C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
                 trial = model.with_activity(np.where(active, C, 0.0))
@@ -210,18 +241,19 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
                         status == "converged", status, float(poles.real.max()), n_newton)
 
 
-def _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu):
+def _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu, offset):
     """(model, (poles, MeanSquare)) after a Newton step with backtracking (t = 1, 1/2,
     .. 1/32) that is stable and lowers ||F||_2 (sufficient decrease), or None (the
     caller then takes a fixed-point step)."""
-    u, dz = _newton_step(model, spectrum, ms, h0, active, eta, mu)
+    v, dz = _newton_step(model, spectrum, ms, h0, active, eta, mu, offset)
     norm = np.linalg.norm(np.log(ms.value[active] / h0[active] ** 2))
     t = 1.0
     for _ in range(NEWTON_BACKTRACK):
-        z = np.log(np.maximum(u, 1e-300))
+        z = np.log(np.maximum(v, 1e-300))
         z[active] += t * dz
         try:
-            trial = model.with_activity(np.where(active, _activity_at(model, np.exp(z)), 0.0))
+            C = _activity_at(model, np.exp(z) - offset)
+            trial = model.with_activity(np.where(active, C, 0.0))
             found = _evaluate(trial, spectrum, quad_tol, poles)
         except (ValueError, RuntimeError):
             found = None
