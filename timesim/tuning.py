@@ -120,7 +120,7 @@ def _friction_offset(u, R):
     mode over neighbours whose Xi_net differs from its own at the coupled mode's
     frequency); with s > 0 the iteration may ask for u < 0 (C > C_100), which the
     stability guard then accepts only if no mode grows. Points that the activity
-    has barely moved (R < 2) get s = 0."""
+    has barely moved (R < 2) get s = 0; s is capped at 1 (the passive friction)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (1.0 - R * u) / (R - 1.0)
     return np.where(R >= 2.0, np.clip(np.nan_to_num(s), 0.0, 1.0), 0.0)
