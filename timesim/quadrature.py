@@ -135,8 +135,9 @@ def integrate(args: _freq.FreqArgs, spectrum, edges, w_max, *, tol=1e-4,
     if edges.size - 1 > max_panels:
         raise RuntimeError(f"mean-square quadrature: the initial grid needs {edges.size - 1} "
                            f"panels (limit {max_panels}, {8 * M * (edges.size - 1) / 2**30:.1f} "
-                           "GB of per-panel sums): some resonance is too narrow to resolve; "
-                           "the system is probably at or beyond the edge of stability")
+                           "GB of per-panel sums): some resonance is too narrow to resolve; the "
+                           "model is near the edge of stability, or the pole search missed "
+                           "modes and the band of local resonances was filled instead")
     t = np.linspace(0.0, 1.0, tail_panels + 1)
     total, err, _, _ = evaluate(t[:-1], t[1:], float(w_max))
     a, b = edges[:-1].copy(), edges[1:].copy()
