@@ -64,3 +64,27 @@ def c_panel(ax, d, c, color="C0", label=""):
             label=f"spectral fixed point {label}".rstrip())
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("C / C_100 (1)")
+
+
+def case_figure(d, styles, name):
+    """Three panels (RMS vs target, <h^2>/h0^2, C vs the spectral fixed point), one
+    line per case; ``styles`` gives (color, label) per case; returns the figure."""
+    import matplotlib.pyplot as plt
+
+    from ._common import title
+
+    cs = cases(d)
+    fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
+    for c, (col, lab) in zip(cs, styles(cs)):
+        rms_panel(ax[0], d, c, color=col, label=lab)
+        profile_panel(ax[1], d, c, color=col, label=lab)
+        c_panel(ax[2], d, c, color=col, label=lab)
+    ax[0].set_title("RMS height")
+    ax[1].set_title("<h²>/h0²")
+    ax[2].set_title("C / C_100: online vs spectral fixed point")
+    for a in ax:
+        a.legend(fontsize=6)
+    fig.suptitle(title(d, d["attrs"].get("title", name)) +
+                 f"; spectral: {cs[0]['ref_status']}", fontsize=10)
+    fig.tight_layout()
+    return fig
