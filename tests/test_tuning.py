@@ -36,6 +36,25 @@ def test_resonance_poles_complete_with_deflation(model_factory, monkeypatch):
     assert all(np.min(np.abs(ref - v)) < 1e-9 * abs(v) for v in lam)
 
 
+def test_resonance_poles_recovers_several_missed_modes(model_factory, monkeypatch):
+    # the Newton starts miss 6 modes across the band (more than one deflated start
+    # from the OW resonance can find); the deflated search must recover all of them
+    import timesim.freqdomain as fd
+    m = model_factory(N=120, kernel="zero_derivative", activity='type = "cancel"\nf = 0.9')
+    monkeypatch.setattr(fd, "DENSE_POLES_MAX_STATES", 0)
+    found = fd.oscillating_poles
+
+    def lossy(model, guesses=None):
+        lam = found(model, guesses)
+        return np.delete(lam, [5, 30, 55, 80, 100, lam.size - 3])
+
+    monkeypatch.setattr(fd, "oscillating_poles", lossy)
+    lam, complete = resonance_poles(m)
+    ref = modes(m).oscillating
+    assert complete and lam.size == ref.size == m.N
+    assert all(np.min(np.abs(ref - v)) < 1e-9 * abs(v) for v in lam)
+
+
 def test_self_tuning_reaches_target_checked_by_lyapunov():
     # coarse grids reach only modest targets (the fluid coupling damps the modes)
     m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',

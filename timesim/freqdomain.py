@@ -154,7 +154,8 @@ def resonance_poles(model: Model, *, previous=None, extended=None):
     :func:`timesim.eigen.stability_fast`) merged with :func:`oscillating_poles`
     started from ``previous`` (eigenvalues of a nearby model, e.g. the last
     self-tuning iterate) or from the uncoupled roots; modes still missing (the OW
-    mode, typically) are sought by deflated Newton. ``complete``: at least N
+    mode, typically; on strongly tuned grids also a mode beside an apex resonance)
+    are sought by deflated Newton (:func:`_missing_starts`). ``complete``: at least N
     oscillating modes (one per BM segment and the OW) were found.
     """
     from .statespace import jacobian, layout
@@ -171,14 +172,31 @@ def resonance_poles(model: Model, *, previous=None, extended=None):
         guesses = previous[previous.imag > model.w_res_last]
     lam = _merge(np.concatenate([extended, oscillating_poles(model, guesses)]))
     for _ in range(4):
-        if lam.size >= model.N:
+        missing = model.N - lam.size
+        if missing <= 0:
             break
-        start = np.array([model.w_ow + 0.5j * model.xi_ow])
-        w = _newton(model, start, np.array([np.inf]), -1j * lam, 1e-12)
+        start = _missing_starts(model, lam, missing + 2)
+        w = _newton(model, start, np.full(start.size, np.inf), -1j * lam, 1e-12)
         if w.size == 0:
             break
         lam = _merge(np.concatenate([lam, 1j * w]))
     return lam, lam.size >= model.N
+
+
+def _missing_starts(model: Model, lam: np.ndarray, k: int) -> np.ndarray:
+    """Starts w (rad/s) for a deflated search of modes missing from ``lam``: the OW
+    resonance and the k uncoupled resonant roots farthest (relative to |lambda|) from
+    every mode found, where a mode is most likely missing."""
+    from .eigen import uncoupled_eigenvalues
+
+    free = uncoupled_eigenvalues(model).resonant
+    ow = np.array([model.w_ow + 0.5j * model.xi_ow])
+    if lam.size < 2:
+        return np.concatenate([ow, -1j * free])
+    j = np.clip(np.searchsorted(lam.imag, free.imag), 1, lam.size - 1)
+    gap = np.minimum(np.abs(free - lam[j - 1]), np.abs(free - lam[j])) / np.abs(free)
+    far = free[np.argsort(-gap)[:k]]
+    return np.concatenate([ow, -1j * far])
 
 
 def mean_square_height(model: Model, spectrum: NoiseSpectrum, *, tol: float = 1e-4,
