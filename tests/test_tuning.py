@@ -70,6 +70,21 @@ def test_self_tuning_reaches_target_checked_by_lyapunov():
     assert np.allclose(r.h0 ** 2, 1.1 ** 2 * passive, rtol=2e-4)
 
 
+def test_no_progress_stops_with_the_best_iterate(monkeypatch):
+    # a tol far below the quadrature's accuracy (1e-4) cannot be met: the end game
+    # must stop by itself, return its best iterate and name the worst points
+    import timesim.tuning as tuning
+    monkeypatch.setattr(tuning, "NO_PROGRESS", 3)
+    m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',
+                   extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n")
+    r = self_tune(m)
+    assert not r.converged and r.status.startswith("stalled: no progress"), r.status
+    assert r.worst.startswith("x = ") and r.iterations < 80
+    assert r.residual == r.residual_history.min() < 1e-3
+    ms = tuning.mean_square_height(r.model, noise_spectrum(m.config.noise)).value
+    assert np.isclose(np.max(np.abs(1 - ms / r.h0 ** 2)), r.residual, rtol=1e-6)
+
+
 def test_unreachable_target_is_reported():
     m = make_model(N=40, kernel="zero_derivative", activity='type = "none"',
                    extra="[tuning]\ntarget = 10.0\nmax_iter = 60\n")

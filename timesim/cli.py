@@ -364,6 +364,7 @@ def compute_tune(cfg, *, progress=None) -> Outcome:
         "residual": r.residual,
         "converged": r.converged,
         "status": r.status,
+        "worst_points": r.worst,
         "max_growth_rate": growth,
         "tol": cfg.tuning.tol,
         "max_iter": cfg.tuning.max_iter,
@@ -380,6 +381,7 @@ def compute_tune(cfg, *, progress=None) -> Outcome:
                  ("iterations", f"{r.iterations} ({r.newton_steps} Newton-Krylov)"),
                  ("residual", f"{r.residual:.3e} (tol {cfg.tuning.tol:g}; "
                   "max |1 - <h^2>/h0^2| over active points)"),
+                 ("worst points", r.worst),
                  ("max growth rate", f"{growth:.4g} 1/s"),
                  ("C min", f"{C[i_min]:.4g} at x = {x[i_min] * 1e3:.4g} mm"),
                  ("C max", f"{C[i_max]:.4g} at x = {x[i_max] * 1e3:.4g} mm")])
@@ -387,7 +389,7 @@ def compute_tune(cfg, *, progress=None) -> Outcome:
     sets = _common_sets(r.model) | {
         "max_growth_rate": (growth, "1/s", "max Re lambda of the final model"),
         "h0": (r.h0, "m", "target RMS height"),
-        "mean_square": (r.mean_square, "m^2", "final <h^2>"),
+        "mean_square": (r.mean_square, "m^2", "<h^2> of the returned (best) iterate"),
         "residual_history": (r.residual_history, "1",
                              "max |1 - <h^2>/h0^2| over active points, per iteration"),
     }

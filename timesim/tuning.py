@@ -47,7 +47,17 @@ A stability guard rejects an update that makes any oscillating mode grow
 search of the quadrature); the eigenvalues of each iterate start the pole
 search of the next. Points in the inactive band keep C = 0 and are left out of
 the residual. A point whose effective friction reaches ``V_MIN`` below its
-target stops the iteration as "stalled: target unreachable".
+target stops the iteration as "stalled: target unreachable"; an end game whose
+residual has not fallen 2% below its best in ``NO_PROGRESS`` iterations stops as
+"stalled: no progress". Every result is the best iterate seen, with its worst
+points.
+
+Measured floor at N = 1000 (zero-derivative kernel (1, 2), white noise): the two
+most basal points share one resonance peak (their rows of the Jacobian agree to
+~5%, so the 2x2 block is nearly singular), so only their common level is
+controllable; their ratio stays 1.8-2.5e-3 from the passive one whatever C does,
+and max |1 - <h^2>/h0^2| cannot go much below ~1e-3 at 5x or 10x, while every
+other point reaches < 1e-4.
 """
 from __future__ import annotations
 
@@ -65,16 +75,17 @@ from .params import U_MAX
 
 @dataclass(frozen=True)
 class TuningResult:
-    model: Model                 # the model with the final C
+    model: Model                 # the model with the best C found (the final one if converged)
     h0: np.ndarray               # m, target RMS height per BM point
-    mean_square: np.ndarray      # m^2, final <h^2>
-    residual: float              # max |1 - <h^2>/h0^2| over active points
-    residual_history: np.ndarray
+    mean_square: np.ndarray      # m^2, <h^2> of that model
+    residual: float              # its max |1 - <h^2>/h0^2| over active points
+    residual_history: np.ndarray  # per iteration (the last need not be the best)
     iterations: int
     converged: bool
     status: str                  # "converged" | "max_iter" | "stalled: ..."
     max_growth_rate: float       # 1/s, over the final oscillating modes
     newton_steps: int            # iterations that were Newton-Krylov steps
+    worst: str                   # the worst points: "x = .. mm (1 - <h^2>/h0^2 = ..), .."
 
 
 def passive_mean_square(model: Model, spectrum: NoiseSpectrum, tol: float = 1e-4) -> np.ndarray:
@@ -105,6 +116,8 @@ NEWTON_BACKTRACK = 6  # step fractions tried: 1, 1/2, .., 1/32
 Z_STEP = 1.2         # a Newton step lowers log u by at most this (u by ~3.3x)
 Z_EPS = 1e-4          # log-u increment of the finite difference dC/dlog u
 MU_MIN = 0.05         # Levenberg shift after a failed Newton step (x4 per failure)
+NO_PROGRESS = 10      # stop when the residual (once below NEWTON_BELOW) has not
+NO_PROGRESS_GAIN = 0.02  # fallen by this fraction below its best in NO_PROGRESS iterations
 
 
 def _activity_at(model, u):
@@ -179,16 +192,25 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
     poles, ms = first
     history, status, it, n_newton = [], "max_iter", 0, 0
     steps, last_g, eta, mu = np.full(model.x.size, spec.step), None, 0.3, 0.0
+    best, gained = None, 0
     while True:
         ratio = np.where(active, ms.value / h0 ** 2, 1.0)
         residual = float(np.max(np.abs(1 - ratio[active])))
         history.append(residual)
         if progress:
             progress(it, residual)
+        if best is None or residual < best[0]:
+            if best is None or residual < (1 - NO_PROGRESS_GAIN) * best[0]:
+                gained = it
+            best = (residual, model, poles, ms)
         if residual <= spec.tol:
             status = "converged"
             break
         if it == spec.max_iter:
+            break
+        if best[0] < NEWTON_BELOW and it - gained >= NO_PROGRESS:
+            status = (f"stalled: no progress: the residual has not fallen below "
+                      f"{1 - NO_PROGRESS_GAIN:g} x {best[0]:.3g} in {NO_PROGRESS} iterations")
             break
         u = resonance_net_friction(model)
         # effective friction v = u + offset, kept >= V_MIN
@@ -237,8 +259,18 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
                       "the model unstable (an oscillating mode grows)")
             break
         model, (poles, ms) = trial, found
-    return TuningResult(model, h0, ms.value, history[-1], np.array(history), it,
-                        status == "converged", status, float(poles.real.max()), n_newton)
+    residual, model, poles, ms = best
+    return TuningResult(model, h0, ms.value, residual, np.array(history), it,
+                        status == "converged", status, float(poles.real.max()), n_newton,
+                        _worst_points(model, ms.value / h0 ** 2, active))
+
+
+def _worst_points(model, ratio, active, k=3):
+    """'x = .. mm (1 - <h^2>/h0^2), ..' for the k worst active points."""
+    idx = np.flatnonzero(active)
+    worst = idx[np.argsort(-np.abs(1 - ratio[idx]))[:k]]
+    return ", ".join(f"x = {1e3 * model.x[n]:.3g} mm ({1 - ratio[n]:+.2e})"
+                                 for n in worst)
 
 
 def _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu, offset):

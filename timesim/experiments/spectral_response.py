@@ -165,19 +165,11 @@ def _case(c, i):
     return c
 
 
-def net_friction_at_resonance(model) -> np.ndarray:
-    """u(x) = Xi_net(x, w_res(x)) (1): the local net friction on the resonance line."""
-    from ..kernels import impedance_at
-
-    z = impedance_at(model.K, model.xi, model.C, model.terms, model.w_res[None, :])[0]
-    return z.imag / (model.xi * model.w_res)
-
-
 def self_tuning(config, options: Options, progress) -> ExperimentResult:
     """self_tune for each of ``cases`` (noise colour, target) from the config's
     activity: oscillating eigenvalues before and after, u(x) = Xi_net(x, w_res) and
     Xi_net(x0, w) after, C, target and achieved RMS, residual history and status."""
-    from ..freqdomain import resonance_poles
+    from ..freqdomain import resonance_net_friction, resonance_poles
     from ..model import design
     from ..tuning import self_tune
 
@@ -190,7 +182,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
     cfgs = [variant_config(config, noise={"color": c["color"]},
                            tuning={"target": c.get("target", config.tuning.target)})
             for c in cases]
-    keys = ("before", "after", "history", "C", "h0", "rms", "u", "xi_x0", "status",
+    keys = ("before", "after", "history", "C", "h0", "rms", "u", "xi_x0", "status", "worst",
             "converged", "iterations", "residual", "growth", "complete")
     out = {k: [] for k in keys}
     x = None
@@ -205,9 +197,10 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
         n0 = int(np.abs(m.x - 1e-3 * x0_mm).argmin())
         for key, val in (("before", before), ("after", after), ("history", r.residual_history),
                          ("C", r.model.C), ("h0", r.h0), ("rms", np.sqrt(r.mean_square)),
-                         ("u", net_friction_at_resonance(r.model)),
+                         ("u", resonance_net_friction(r.model)),
                          ("xi_x0", r.model.net_friction(u_axis * r.model.w_res[n0])[:, n0]),
-                         ("status", r.status), ("converged", r.converged),
+                         ("status", r.status), ("worst", r.worst),
+                         ("converged", r.converged),
                          ("iterations", r.iterations), ("residual", r.residual),
                          ("growth", r.max_growth_rate), ("complete", ok)):
             out[key].append(val)
@@ -224,7 +217,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
                              "iteration, starting with the initial one (NaN-padded)"),
         "converged": (np.array(out["converged"]), "", "residual <= tuning.tol"),
         "iterations": (np.array(out["iterations"]), "1", "iterations done"),
-        "residual": (np.array(out["residual"]), "1", "final residual"),
+        "residual": (np.array(out["residual"]), "1", "residual of the returned (best) iterate"),
         "C": (np.array(out["C"]), "1", "final C(x) per case"),
         "h0": (np.array(out["h0"]), "m", "target RMS height per case"),
         "rms_height": (np.array(out["rms"]), "m", "achieved RMS height per case"),
@@ -235,7 +228,8 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
         "max_growth_rate": (np.array(out["growth"]), "1/s", "final max Re lambda"),
         "tol": (config.tuning.tol, "1", "convergence tolerance"),
     }
-    summary = {"labels": labels, "status": out["status"], "converged": out["converged"],
+    summary = {"labels": labels, "status": out["status"], "worst_points": out["worst"],
+               "converged": out["converged"],
                "iterations": out["iterations"], "residual": out["residual"],
                "max_growth_rate": out["growth"], "poles_complete": out["complete"]}
     attrs = {"labels": json.dumps(labels), "status": json.dumps(out["status"]),
