@@ -269,8 +269,7 @@ def _worst_points(model, ratio, active, k=3):
     """'x = .. mm (1 - <h^2>/h0^2), ..' for the k worst active points."""
     idx = np.flatnonzero(active)
     worst = idx[np.argsort(-np.abs(1 - ratio[idx]))[:k]]
-    return ", ".join(f"x = {1e3 * model.x[n]:.3g} mm ({1 - ratio[n]:+.2e})"
-                                 for n in worst)
+    return ", ".join(f"x = {1e3 * model.x[n]:.3g} mm ({1 - ratio[n]:+.2e})" for n in worst)
 
 
 def _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu, offset):
