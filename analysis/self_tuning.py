@@ -24,7 +24,8 @@ def plot(result, out_dir):
     a = ax[0, 0]
     for i, h in enumerate(np.atleast_2d(d["residual_history"])):
         h = h[np.isfinite(h)]
-        verdict = "converged" if conv[i] else f"NOT converged: {status[i][:40]}"
+        short = status[i].split(": ")[1] if status[i].startswith("stalled: ") else status[i]
+        verdict = "converged" if conv[i] else f"NOT converged: {short[:40]}"
         a.semilogy(np.arange(h.size), h, label=f"{labels[i]} ({verdict})")
     a.axhline(tol, color="k", lw=0.8, ls=":", label=f"tol = {tol:g}")
     a.set_xlabel("iteration")
@@ -51,7 +52,8 @@ def plot(result, out_dir):
     for i, u in enumerate(np.atleast_2d(d["net_friction_res"])):
         a.plot(x_mm, u, label=labels[i], lw=1)
     a.axhline(1, color="k", lw=0.5, ls=":")
-    a.set_yscale("log")
+    a.axhline(0, color="k", lw=0.5)
+    a.set_yscale("symlog", linthresh=1e-3)  # u < 0 (C > C_100) is possible
     a.set_xlabel("x (mm)")
     a.set_ylabel("Ξ_net(x, ω_res(x)) (1)")
     a.set_title("net friction on the resonance line, after")
