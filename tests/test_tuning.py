@@ -36,9 +36,12 @@ def test_resonance_poles_complete_with_deflation(model_factory, monkeypatch):
     assert all(np.min(np.abs(ref - v)) < 1e-9 * abs(v) for v in lam)
 
 
-def test_resonance_poles_recovers_several_missed_modes(model_factory, monkeypatch):
-    # the Newton starts miss 6 modes across the band (more than one deflated start
-    # from the OW resonance can find); the deflated search must recover all of them
+@pytest.mark.parametrize("lost", [[5, 30, 55, 80, 100, -3], list(range(60, 68))],
+                         ids=["spread", "consecutive"])
+def test_resonance_poles_recovers_several_missed_modes(model_factory, monkeypatch, lost):
+    # the Newton starts miss modes across the band (more than one deflated start from
+    # the OW resonance can find) or a run of neighbours (a wide gap between found
+    # modes); the deflated search must recover all of them
     import timesim.freqdomain as fd
     m = model_factory(N=120, kernel="zero_derivative", activity='type = "cancel"\nf = 0.9')
     monkeypatch.setattr(fd, "DENSE_POLES_MAX_STATES", 0)
@@ -46,13 +49,25 @@ def test_resonance_poles_recovers_several_missed_modes(model_factory, monkeypatc
 
     def lossy(model, guesses=None):
         lam = found(model, guesses)
-        return np.delete(lam, [5, 30, 55, 80, 100, lam.size - 3])
+        return np.delete(lam, lost)
 
     monkeypatch.setattr(fd, "oscillating_poles", lossy)
     lam, complete = resonance_poles(m)
     ref = modes(m).oscillating
     assert complete and lam.size == ref.size == m.N
     assert all(np.min(np.abs(ref - v)) < 1e-9 * abs(v) for v in lam)
+
+
+def test_resonance_poles_complete_on_an_irregular_online_profile():
+    # C(x) from a time-averaged online-adaptation run (N = 1000, white noise, 5x,
+    # tau_a = 10 s, tau_avg = 0.5 s, 30-60 s): irregular from point to point, the
+    # uncoupled starts miss ~50 modes, and one sits in a gap between found modes
+    # that no uncoupled root is far from (found only from the gap's midpoint)
+    from pathlib import Path
+    C = np.load(Path(__file__).parent / "data" / "C_online_white5x_N1000.npy")
+    m = make_model(N=1000, kernel="zero_derivative", activity='type = "none"')
+    lam, complete = resonance_poles(m.with_activity(C))
+    assert complete and lam.size == m.N
 
 
 def test_self_tuning_reaches_target_checked_by_lyapunov():

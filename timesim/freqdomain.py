@@ -102,6 +102,7 @@ def local_half_width(model: Model) -> np.ndarray:
 
 
 DENSE_POLES_MAX_STATES = 1200  # up to this state size all eigenvalues come from dense eig
+MISSING_ROUNDS = 10            # rounds of deflated search for modes still missing
 
 
 def _merge(lam: np.ndarray, rtol: float = 1e-8) -> np.ndarray:
@@ -171,32 +172,40 @@ def resonance_poles(model: Model, *, previous=None, extended=None):
         previous = np.asarray(previous, complex)
         guesses = previous[previous.imag > model.w_res_last]
     lam = _merge(np.concatenate([extended, oscillating_poles(model, guesses)]))
-    for _ in range(4):
+    for _ in range(MISSING_ROUNDS):
         missing = model.N - lam.size
         if missing <= 0:
             break
         start = _missing_starts(model, lam, missing + 2)
         w = _newton(model, start, np.full(start.size, np.inf), -1j * lam, 1e-12)
-        if w.size == 0:
+        more = _merge(np.concatenate([lam, 1j * w]))
+        if more.size == lam.size:
             break
-        lam = _merge(np.concatenate([lam, 1j * w]))
+        lam = more
     return lam, lam.size >= model.N
 
 
 def _missing_starts(model: Model, lam: np.ndarray, k: int) -> np.ndarray:
     """Starts w (rad/s) for a deflated search of modes missing from ``lam``: the OW
-    resonance and the k uncoupled resonant roots farthest (relative to |lambda|) from
-    every mode found, where a mode is most likely missing."""
+    resonance, the k uncoupled resonant roots farthest (relative to |lambda|) from
+    every mode found, and the midpoints of the 4k widest gaps between consecutive
+    localized modes (relative to the uncoupled roots' local spacing; coupling
+    widens some gaps where no mode is missing, hence more of these)."""
     from .eigen import uncoupled_eigenvalues
 
     free = uncoupled_eigenvalues(model).resonant
     ow = np.array([model.w_ow + 0.5j * model.xi_ow])
-    if lam.size < 2:
+    loc = lam[lam.imag > model.w_res_last]
+    if loc.size < 2 or free.size < 2:
         return np.concatenate([ow, -1j * free])
     j = np.clip(np.searchsorted(lam.imag, free.imag), 1, lam.size - 1)
     gap = np.minimum(np.abs(free - lam[j - 1]), np.abs(free - lam[j])) / np.abs(free)
     far = free[np.argsort(-gap)[:k]]
-    return np.concatenate([ow, -1j * far])
+    fs = np.sort(free.imag)
+    mid = 0.5 * (loc[1:] + loc[:-1])
+    spacing = np.interp(mid.imag, 0.5 * (fs[1:] + fs[:-1]), np.diff(fs))
+    wide = mid[np.argsort(-np.diff(loc.imag) / spacing)[:4 * k]]
+    return np.concatenate([ow, -1j * far, -1j * wide])
 
 
 def mean_square_height(model: Model, spectrum: NoiseSpectrum, *, tol: float = 1e-4,
