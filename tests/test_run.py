@@ -200,6 +200,7 @@ def test_ctrl_c_commits_an_interrupted_checkpoint(tmp_path):
             'duration = 0.1\nensemble = 2\n[output]\nbatch = 0.01\n')
     cfg = load_config(text=text)
     sent = []
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when started as a background job
 
     def progress(t, end, wall):
         if t > 0.03 and not sent:
@@ -215,7 +216,7 @@ def test_ctrl_c_commits_an_interrupted_checkpoint(tmp_path):
     one = run(cfg, None, progress=False)
     assert done.status == "completed" and np.array_equal(done.state.X, one.state.X)
     assert np.array_equal(done.mean_square, one.mean_square)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before   # the run restored the handler
 
 
 def test_threads_setting_changes_no_number(monkeypatch, tmp_path):
