@@ -1,6 +1,8 @@
 """Shared drawing of the online-tuning results (Exps. 11-14): cases and profiles."""
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 
 
@@ -84,7 +86,10 @@ def case_figure(d, styles, name):
     ax[2].set_title("C / C_100: online vs spectral fixed point")
     for a in ax:
         a.legend(fontsize=6)
-    fig.suptitle(title(d, d["attrs"].get("title", name)) +
-                 f"; spectral: {cs[0]['ref_status']}", fontsize=10)
+    status = [c["ref_status"] for c in cs]
+    status = status[0] if len(set(status)) == 1 else "; ".join(
+        f"{lab}: {st}" for st, (_, lab) in zip(status, styles(cs)))
+    text = title(d, d["attrs"].get("title", name)) + f"; spectral: {status}"
+    fig.suptitle("\n".join(textwrap.wrap(text, 170)), fontsize=10)
     fig.tight_layout()
     return fig
