@@ -30,7 +30,7 @@ def test_mean_square_on_the_O_N_route_matches_lyapunov(activity, monkeypatch):
 @pytest.mark.parametrize("target", [5.0, 10.0])
 def test_self_tuning_converges_at_N_1000(target):
     """The issue's demonstration: white noise, zero-derivative kernel (1, 2), from
-    C = 0, to h0 = 5x and 10x passive RMS at N = 1000 (15-30 min each).
+    C = 0, to h0 = 5x and 10x passive RMS at N = 1000 (3-4 min each, 2026-12-14).
 
     tol = 2e-3, not 1e-3: the two most basal points share one resonance peak and
     their <h^2> ratio stays 1.8-2.5e-3 from the passive one (measured at 5x and 10x,
