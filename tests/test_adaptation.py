@@ -227,3 +227,34 @@ def test_bad_adaptation_config_is_named():
     m = model()
     with pytest.raises(ValueError, match=r"AdaptationSpec\.profile: has 2 values"):
         design_adaptation(m, AdaptationSpec(enabled=True, profile=(1e-9, 1e-9)))
+
+
+@pytest.mark.parametrize("scaled", [True, False])
+def test_averaging_number_of_the_derivative_kernel_is_analytic(scaled):
+    """Derivative kernel: C_100 = 1 and C_100f leaves net friction u = 1 - f exactly, so
+    T_r / tau_h = xi u^2 tau_a (scaled or not, since C_100 = 1); the inactive band is NaN."""
+    from timesim.adaptation import averaging_number
+
+    f, tau_a = 0.97, 40.0
+    text = (f'[model]\nN = 30\n[kernel]\ntype = "derivative"\n[activity]\ntype = "cancel"\n'
+            f'f = {f}\ninactive = [0.45, 0.55]\n[adaptation]\nenabled = true\n'
+            f'tau_a = {tau_a}\nscaled = {str(scaled).lower()}\n')
+    m = design(load_config(text=text))
+    ad = design_adaptation(m, h0=np.ones(m.x.size))
+    got = averaging_number(m, ad)
+    xi = m.config.model.xi
+    assert np.all(np.isnan(got[~ad.active])) and (~ad.active).sum() >= 2
+    assert np.allclose(got[ad.active], xi * (1 - f) ** 2 * tau_a, rtol=1e-9)
+
+
+def test_averaging_number_scales_with_the_rule_rate():
+    """Zero-derivative kernel (C_100 != 1): the unscaled rule moves u by 1/(C_100 tau_a)
+    per unit error instead of 1/tau_a, so its number is |C_100| times the scaled one."""
+    from timesim.adaptation import averaging_number
+
+    m = model(N=30).with_activity(0.5 * cancelling_scale(model(N=30)))
+    h0 = np.ones(m.x.size)
+    a = design_adaptation(m, AdaptationSpec(enabled=True, tau_a=7.0), h0=h0)
+    b = design_adaptation(m, AdaptationSpec(enabled=True, tau_a=7.0, scaled=False), h0=h0)
+    ratio = averaging_number(m, b) / averaging_number(m, a)
+    assert np.allclose(ratio, np.abs(cancelling_scale(m)), rtol=1e-12)

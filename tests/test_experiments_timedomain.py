@@ -73,6 +73,27 @@ def test_tuning_steady_state_rms_at_target(quick, name):
             f"x = {d['x'][act][worst]:.4g} m, tolerance {tol[worst]:.3g}")
 
 
+def test_online_tuning_hold_starts_at_the_fixed_point_and_counts_clamp_time(quick):
+    """The ``hold`` case's first record is C* itself; every case's clamp_time is the
+    share of records after the burn-in with u = 1 - C/C_100 at the default clamp
+    (u <= 1e-3 or >= 4), recounted here from the recorded C(x, t) (one member)."""
+    d = _read(quick("td11_online_tuning"))
+    a = d["attrs"]
+    n = int(a["n_cases"])
+    starts = [a[f"case{i}_start"] for i in range(n)]
+    assert starts.count("spectral fixed point") == 1 and starts[0] == "config's C"
+    i = starts.index("spectral fixed point")
+    assert a[f"case{i}_label"].startswith("hold-")
+    assert np.array_equal(d[f"C_xt_{i}"][0], d[f"C_ref_{i}"])
+    assert not np.array_equal(d[f"C_xt_0"][0], d[f"C_ref_0"])
+    for i in range(n):
+        late = d[f"t_{i}"] >= a[f"case{i}_burn_in"]
+        u = 1 - d[f"C_xt_{i}"][late] / d[f"C_100_{i}"]
+        at = (u <= 1e-3 * (1 + 1e-9)) | (u >= 4 * (1 - 1e-9))
+        assert np.array_equal(d[f"clamp_time_{i}"], at.mean(axis=0))
+        assert np.all(np.isfinite(d[f"averaging_number_{i}"]))
+
+
 def test_inactive_band_stays_exactly_zero(quick):
     d = _read(quick("td12_inactive_band"))
     band = ~d["active"].astype(bool)

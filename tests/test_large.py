@@ -1,4 +1,6 @@
 """Large-N checks of the spectral solvers (slow: run with ``pytest -m slow``)."""
+from functools import lru_cache
+
 import numpy as np
 import pytest
 
@@ -27,6 +29,16 @@ def test_mean_square_on_the_O_N_route_matches_lyapunov(activity, monkeypatch):
     assert np.max(np.abs(ms.value / ref - 1)) <= 1e-4
 
 
+@lru_cache(maxsize=None)
+def _tuned(target: float):
+    """self_tune at N = 1000 (white noise, zero-derivative kernel (1, 2)) from C = 0."""
+    from timesim.tuning import self_tune
+
+    return self_tune(make_model(
+        N=1000, kernel="zero_derivative", activity='type = "none"',
+        extra=f"[tuning]\ntarget = {target}\ntol = 2e-3\nmax_iter = 150\n"))
+
+
 @pytest.mark.parametrize("target", [5.0, 10.0])
 def test_self_tuning_converges_at_N_1000(target):
     """The issue's demonstration: white noise, zero-derivative kernel (1, 2), from
@@ -37,11 +49,33 @@ def test_self_tuning_converges_at_N_1000(target):
     tuning.py), which puts a floor of ~1e-3 under the max residual (runs ended at
     0.95-1.2e-3 there while every other point was within 1e-4)."""
     from timesim.eigen import modes, stability
-    from timesim.tuning import self_tune
 
-    m = make_model(N=1000, kernel="zero_derivative", activity='type = "none"',
-                   extra=f"[tuning]\ntarget = {target}\ntol = 2e-3\nmax_iter = 150\n")
-    r = self_tune(m)
+    r = _tuned(target)
     assert r.converged, r.status   # residual <= tol = 2e-3
     # stability of the tuned model by the dense route (the guard used the fast one)
     assert stability(modes(r.model)).max_growth < 0
+
+
+def test_slow_online_rule_holds_the_spectral_fixed_point_at_N_1000():
+    """Time domain vs spectral at N = 1000: the online rule started at the 5x spectral
+    fixed point C* with tau_a = 1000 s (averaging number ~10-200, adaptation.py) keeps
+    every point's time-domain <h^2> within N_SIGMA = 4 AR(1)-corrected standard
+    errors of h0^2 = (5x passive RMS)^2 (100 model-s, burn-in 20 s; ~4 min)."""
+    from timesim.config import load_config
+    from timesim.experiments.timedomain import R1_MAX, batch_lag1
+    from timesim.run import run
+
+    r = _tuned(5.0)
+    assert r.converged, r.status
+    text = (r.model.config.text + "\n[adaptation]\nenabled = true\ntarget = 5.0\n"
+            "tau_a = 1000.0\ntau_avg = 0.5\n[simulation]\ndt = 1e-5\nduration = 100.0\n"
+            "burn_in = 20.0\nseed = 3\n[output]\nrecord_every = 1.0\n")
+    cfg = load_config(text=text, overrides=[
+        'activity.type="profile"', f"activity.profile={[float(v) for v in r.model.C]!r}"])
+    out = run(cfg, progress=False)
+    assert out.status == "completed", out.message
+    r1 = np.clip(batch_lag1(out.series["batch_mean_square"]), 0.0, R1_MAX)
+    err = out.mean_square_stderr * np.sqrt((1 + r1) / (1 - r1))
+    z = (out.mean_square - r.h0 ** 2) / err
+    assert np.all(np.isfinite(z))
+    assert np.max(np.abs(z)) <= 4.0, (np.argmax(np.abs(z)), np.max(np.abs(z)))

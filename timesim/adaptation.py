@@ -39,13 +39,26 @@ kernel against a per-step NumPy reference). Updating every few steps or per
 block instead would only add a lag of the block length; per-step costs
 nothing extra, so there is nothing to trade.
 
-The remaining gap to the spectral fixed point of :func:`timesim.tuning.self_tune`
-is physics of the online rule, not discretisation: m fluctuates (relative
-standard deviation ~ sqrt(tau_h / tau_avg), tau_h the correlation time of h^2),
-C follows these fluctuations on the time scale tau_a, and since <h^2> is a
-convex function of C near criticality the time average of h^2 at the mean C
-exceeds h0^2. The gap closes as tau_avg and tau_a / tau_avg grow
-(benchmarks/adaptation_gap.py measures it).
+Where the rule reaches its target, and where it falls short (README, exp. 11). At a
+point whose C never touches its clamp, C stays bounded, so the time average of
+1 - m/h0^2 tends to zero and the time-domain <h^2> equals h0^2 (to the drift
+tau_a dC / (C_100 T) over a window T), however <h^2> depends on C. A shortfall comes
+only from time at the clamp: at u = U_MIN_ONLINE, m < h0^2 and C cannot rise. How often
+C gets there is set by two times at the local net friction u = 1 - C/C_100 (scaled rule,
+du/dt = -(1 - m/h0^2)/tau_a):
+
+* tau_h = 1 / (xi u): correlation time of the envelope of h^2 (the resonance's
+  half-width is xi u / 2);
+* T_r = u tau_a / g: the rule's restoring time (g = -d log<h^2>/d log u, 1 for an
+  isolated oscillator, 0.3-0.9 at N = 1000).
+
+The rule averages h^2 over ~T_r, so u fluctuates with relative variance ~ tau_h / T_r
+= g / (xi u^2 tau_a); in a one-point model (mean h^2 relaxing at rate 1/tau_h, m its
+EMA) the loop is linearly stable only if T_r (1/tau_avg + 1/tau_h) > 1. :func:`averaging_number` is T_r / tau_h with g = 1:
+where it is not >> 1, u swings to the clamp and the target is missed. It falls as
+1/u^2 toward criticality, so high targets need long tau_a (measured at 5x, N = 1000:
+tau_a = 10 s, number 0.03-3 at C*, u/u* swings by ~1.3 RMS, 27 % of the time at the clamp,
+median <h^2>/h0^2 0.92; tau_a = 1000 s from the fixed point: 3-100, no clamp, 1.004).
 """
 from __future__ import annotations
 
@@ -130,6 +143,20 @@ class Adaptation:
         """First global step at which C is held (None: never)."""
         f = self.spec.freeze_after
         return None if not math.isfinite(f) else int(round(f / dt))
+
+
+def averaging_number(model: Model, adaptation: Adaptation) -> np.ndarray:
+    """T_r / tau_h per BM point (1; NaN where not adapted): the rule's restoring time
+    u / |du/dt per unit error| over the correlation time 1 / (xi |u|) of the envelope of
+    h^2, at ``model``'s C (e.g. the time-averaged online C), u the local net friction at
+    resonance. The rule holds C near its fixed point only where this is >> 1."""
+    from .freqdomain import resonance_net_friction
+
+    u = resonance_net_friction(model)
+    rate_u = np.abs(adaptation.rate / adaptation.C_100)   # |du/dt| per unit error, 1/s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = model.xi * u ** 2 / rate_u
+    return np.where(adaptation.active & (rate_u > 0), out, np.nan)
 
 
 def at_clamp(C: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, strict: bool = False):

@@ -149,13 +149,24 @@ def batch_lag1(B) -> np.ndarray:
         return np.nanmean((d[1:] * d[:-1]).sum(axis=0) / (d * d).sum(axis=0), axis=1)
 
 
-def _tuning_case(config, folder, label, reference_f, tune, progress, reference=None) -> dict:
+def _tuning_case(config, folder, label, reference_f, tune, progress, reference=None, *,
+                 from_fixed_point: bool = False) -> dict:
     """One online-tuning run and its spectral counterpart, as plain arrays; ``reference``:
-    :func:`_reference` of this config, if already computed."""
+    :func:`_reference` of this config, if already computed; ``from_fixed_point``: the run
+    starts at the spectral fixed point C* instead of the config's C."""
+    from ..adaptation import at_clamp, averaging_number, design_adaptation
+    from ..model import design
+
     h0_ref, C_ref, ms_ref, ref_status = reference or _reference(config, reference_f, tune)
     run_cfg = config
     if reference_f > 0:
         run_cfg = _with(config, [f"adaptation.profile={[float(v) for v in h0_ref]!r}"])
+    if from_fixed_point:
+        if not np.all(np.isfinite(C_ref)):
+            raise ValueError(f"case {label}: starting at the spectral fixed point needs it "
+                             "(reference_f > 0, or spectral_tune = true)")
+        run_cfg = _with(run_cfg, ['activity.type="profile"',
+                                  f"activity.profile={[float(v) for v in C_ref]!r}"])
     if not run_cfg.adaptation.enabled:
         raise ValueError("[adaptation] enabled = false: the tuning experiments need online "
                          "adaptation (set enabled = true)")
@@ -168,6 +179,10 @@ def _tuning_case(config, folder, label, reference_f, tune, progress, reference=N
     C_mean = C_late.mean(axis=(0, 2))
     ms_on, on_status = _spectral_at(run_cfg, C_mean)
     r1 = batch_lag1(se["batch_mean_square"])
+    n_pts = C_late.shape[1]
+    clamped = at_clamp(np.moveaxis(C_late, 1, 0).reshape(n_pts, -1), st["C_lo"], st["C_hi"])
+    model = design(run_cfg)
+    ad = design_adaptation(model, h0=st["h0"], C_100=st["C_100"])
     return {
         "label": label, "path": data["path"], "status": ck["status"], "message": ck["message"],
         "wall_s": float(ck["wall_s"]), "model_time_s": int(ck["step"]) * float(
@@ -182,6 +197,9 @@ def _tuning_case(config, folder, label, reference_f, tune, progress, reference=N
             (1 + np.clip(r1, 0.0, R1_MAX)) / (1 - np.clip(r1, 0.0, R1_MAX))),
         "C_ref": C_ref, "ref_mean_square": ms_ref, "ref_status": ref_status,
         "ms_at_C_mean": ms_on, "ms_at_C_mean_status": on_status,
+        "clamp_time": clamped.mean(axis=1),
+        "averaging_number": averaging_number(model.with_activity(C_mean), ad),
+        "start": "spectral fixed point" if from_fixed_point else "config's C",
     }
 
 
@@ -201,9 +219,13 @@ _CASE_ARRAYS = {
     "C_ref": ("1", "spectral fixed point of the self-tuning"),
     "ref_mean_square": ("m^2", "spectral <h^2> at C_ref"),
     "ms_at_C_mean": ("m^2", "spectral <h^2> with the time-averaged online C (NaN: unstable)"),
+    "clamp_time": ("1", "share of the records after burn-in (and members) with C at its clamp"),
+    "averaging_number": ("1", "T_r / tau_h at the time-averaged C (timesim.adaptation."
+                         "averaging_number; NaN where not adapted)"),
 }
 _CASE_ATTRS = ("label", "status", "message", "wall_s", "model_time_s", "tau_a", "tau_avg",
-               "burn_in", "color", "seed", "ref_status", "ms_at_C_mean_status", "path")
+               "burn_in", "color", "seed", "ref_status", "ms_at_C_mean_status", "path",
+               "start")
 
 
 def _tuning_result(config, cases: list[dict]) -> ExperimentResult:
@@ -232,8 +254,11 @@ def _tuning_result(config, cases: list[dict]) -> ExperimentResult:
             spec_gap = c["ms_at_C_mean"][ok] / c["h0"][ok] ** 2 - 1
         has_ref = bool(np.isfinite(C_gap).any())
         summary["cases"].append({
-            "label": c["label"], "status": c["status"], "wall_s": c["wall_s"],
-            "model_time_s": c["model_time_s"],
+            "label": c["label"], "start": c["start"], "status": c["status"],
+            "wall_s": c["wall_s"], "model_time_s": c["model_time_s"],
+            "ms_over_h0sq_median": float(np.median(rel + 1)),
+            "clamp_time_mean": float(np.mean(c["clamp_time"][ok])),
+            "averaging_number_median": float(np.nanmedian(c["averaging_number"][ok])),
             "max_abs_ms_over_h0sq_minus_1": float(np.max(np.abs(rel))),
             "max_abs_over_stderr": float(np.max(np.abs(rel) / err)),
             "C_gap_mean": float(np.nanmean(C_gap)) if has_ref else None,
@@ -252,26 +277,43 @@ def _tuning_options(options: Options):
 def online_tuning(config, options: Options, progress) -> ExperimentResult:
     """Exp. 11: online self-tuning from the config's C (C = 0) with its [noise]; one run per
     ``settings`` entry [tau_a, tau_avg] (s), each lasting duration x tau_a / tau_a(config)
-    with the burn-in scaled alike; case 0 is the config's own setting."""
+    with the burn-in scaled alike; case 0 is the config's own setting. Then one run per
+    ``hold`` entry [tau_a, tau_avg] started at the spectral fixed point C*, lasting
+    ``hold_duration`` (s, default the config's duration) with burn-in ``hold_burn_in``
+    (default the config's): does the rule stay at C*?"""
     reference_f, tune, run_dir = _tuning_options(options)
     settings = options.take("settings", [], kind=list)
+    hold = options.take("hold", [], kind=list)
+    sim = config.simulation
+    hold_duration = options.take("hold_duration", sim.duration, lo=1e-9)
+    hold_burn_in = options.take("hold_burn_in", sim.burn_in, lo=0.0)
     options.check_done()
-    for j, s in enumerate(settings):
-        if len(s) != 2 or not all(isinstance(v, (int, float)) and v > 0 for v in s):
-            raise ValueError(f"experiment.settings[{j}] = {s!r}: expected [tau_a, tau_avg] "
-                             "with both > 0 (s)")
-    ad, sim = config.adaptation, config.simulation
-    pairs = [(ad.tau_a, ad.tau_avg)] + [tuple(map(float, s)) for s in settings]
+    for key, entries in (("settings", settings), ("hold", hold)):
+        for j, s in enumerate(entries):
+            if not isinstance(s, list) or len(s) != 2 or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+                    for v in s):
+                raise ValueError(f"experiment.{key}[{j}] = {s!r}: expected [tau_a, tau_avg] "
+                                 "with both > 0 (s)")
+    if hold and hold_burn_in >= hold_duration:
+        raise ValueError(f"experiment.hold_burn_in = {hold_burn_in!r}: must be < "
+                         f"hold_duration = {hold_duration!r} (s)")
+    ad = config.adaptation
+    runs = [(ad.tau_a, ad.tau_avg, sim.duration, sim.burn_in, False)]
+    for tau_a, tau_avg in (tuple(map(float, s)) for s in settings):
+        scale = tau_a / ad.tau_a
+        runs.append((tau_a, tau_avg, sim.duration * scale, sim.burn_in * scale, False))
+    runs += [(float(a), float(b), hold_duration, hold_burn_in, True) for a, b in hold]
     cases = []
     reference = _reference(config, reference_f, tune)   # the same for every setting
     with _run_folder(run_dir) as folder:
-        for tau_a, tau_avg in pairs:
-            scale = tau_a / ad.tau_a
+        for tau_a, tau_avg, duration, burn_in, from_c in runs:
             cfg = _with(config, [f"adaptation.tau_a={tau_a!r}", f"adaptation.tau_avg={tau_avg!r}",
-                                 f"simulation.duration={sim.duration * scale!r}",
-                                 f"simulation.burn_in={sim.burn_in * scale!r}"])
-            cases.append(_tuning_case(cfg, folder, f"tau_a{tau_a:g}-tau_avg{tau_avg:g}",
-                                      reference_f, tune, progress, reference))
+                                 f"simulation.duration={duration!r}",
+                                 f"simulation.burn_in={burn_in!r}"])
+            label = ("hold-" if from_c else "") + f"tau_a{tau_a:g}-tau_avg{tau_avg:g}"
+            cases.append(_tuning_case(cfg, folder, label, reference_f, tune, progress,
+                                      reference, from_fixed_point=from_c))
     return _tuning_result(config, cases)
 
 
