@@ -116,6 +116,19 @@ def test_split_uses_w_res_last():
     assert np.all(f.extended.imag <= wl) and np.all(f.localized.imag > wl)
 
 
+def test_fast_route_is_bit_reproducible():
+    """The Arnoldi start is fixed, so stability_fast gives the same bits on every call,
+    whatever ran before it (ARPACK's own random start changed them at ~1e-9 1/s, and
+    with them self_tune's C* and the digests of run files built on it)."""
+    m = build(300, "zero_derivative", '[activity]\ntype = "cancel"\nf = 0.97')
+    first = stability_fast(m)
+    stability_fast(build(120, "exponential"))          # another ARPACK history
+    again = stability_fast(m)
+    assert first.extended.size >= 5
+    assert np.array_equal(first.extended, again.extended)
+    assert first.max_growth == again.max_growth
+
+
 def test_mode_shapes_and_peaks():
     m = build(120, "exponential")  # passive: w_res = w_res_pas
     md = modes(m, vectors=True)

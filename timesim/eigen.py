@@ -197,6 +197,7 @@ def _summary(eigenvalues, oscillating, w_res_last, cls=StabilitySummary, **extra
 # --------------------------------------------------------------------------- fast route
 
 _ARPACK_TOL = 1e-12  # relative residual of the Ritz pairs of (A - sigma mass)^{-1} mass
+_ARNOLDI_SEED = 20250101  # seed of the fixed Arnoldi start vector (any value: fixed = reproducible)
 
 
 class _ShiftInvert:
@@ -211,6 +212,11 @@ class _ShiftInvert:
         self.mass = mass.astype(complex)
         self.d = mass.diagonal()
         self.k_max = int(np.count_nonzero(self.d)) - 1  # finite eigenvalues, less one
+        # a fixed Arnoldi start: ARPACK's own random one changes from call to call, and
+        # with it the last digits of every result built on these eigenvalues
+        rng = np.random.default_rng(_ARNOLDI_SEED)
+        n = self.A.shape[0]
+        self.v0 = rng.standard_normal(n) + 1j * rng.standard_normal(n)
 
     def nearest(self, sigma: complex, k: int) -> np.ndarray:
         """The k (at most ``k_max``) eigenvalues (1/s) nearest sigma, nearest first."""
@@ -219,7 +225,7 @@ class _ShiftInvert:
         lu = spla.splu((self.A - sigma * self.mass).tocsc())
         op = spla.LinearOperator((n, n), matvec=lambda v: lu.solve(self.d * v), dtype=complex)
         nu = spla.eigs(op, k=k, which="LM", ncv=min(n, 2 * k + 16), tol=_ARPACK_TOL,
-                       return_eigenvectors=False)
+                       v0=self.v0, return_eigenvectors=False)
         lam = sigma + 1 / nu
         return lam[np.argsort(np.abs(lam - sigma))]
 
