@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ._common import figure_main, read, save, title
-from ._tuning import c_panel, cases, profile_panel, rms_panel
+from ._tuning import c_panel, cases, rms_panel
 
 
 def plot(result, out_dir):
@@ -39,9 +39,14 @@ def plot(result, out_dir):
     ax[0, 2].legend(fontsize=7)
 
     a = ax[1, 0]
+    k = max(3, x.size // SMOOTH_DIVISOR)
     for i, c in enumerate(cs):
-        profile_panel(a, d, c, color=f"C{i}", label=_label(c))
-    a.set_title("mean square relative to target, per case")
+        a.plot(x, _running_median(c["mean_square"] / c["h0"] ** 2, k), "-", lw=1.0,
+               color=f"C{i}", label=_label(c))
+    a.axhline(1.0, color="k", lw=0.6, ls=":")
+    a.set_xlabel("x (mm)")
+    a.set_ylabel("<h²> / h0² (1)")
+    a.set_title(f"time-domain <h²>/h0² per case, running median over {k} points")
     a.legend(fontsize=6)
 
     for a, key, ylabel, name in ((ax[1, 1], "clamp_time", "time at the clamp (1)",
@@ -60,6 +65,15 @@ def plot(result, out_dir):
                  f"; spectral: {c0['ref_status']}", fontsize=10)
     fig.tight_layout()
     return save(fig, out_dir, d["attrs"].get("experiment", "online_tuning"))
+
+
+SMOOTH_DIVISOR = 40  # running-median window: N / 40 points (25 at N = 1000)
+
+
+def _running_median(y, k: int):
+    """Median of y over a centred window of k points (shorter at the ends)."""
+    h = k // 2
+    return np.array([np.median(y[max(0, j - h): j + h + 1]) for j in range(y.size)])
 
 
 def _label(c) -> str:
