@@ -10,6 +10,8 @@ import numpy as np
 from ._common import figure_main, read, save, title
 from ._tuning import c_panel, cases, rms_panel
 
+SMOOTH_DIVISOR = 40  # running-median window: N / 40 points (25 at N = 1000)
+
 
 def plot(result, out_dir):
     """Draw the online-tuning figure of ``result`` into ``out_dir``."""
@@ -65,9 +67,6 @@ def plot(result, out_dir):
                  f"; spectral: {c0['ref_status']}", fontsize=10)
     fig.tight_layout()
     return save(fig, out_dir, d["attrs"].get("experiment", "online_tuning"))
-
-
-SMOOTH_DIVISOR = 40  # running-median window: N / 40 points (25 at N = 1000)
 
 
 def _running_median(y, k: int):

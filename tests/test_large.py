@@ -1,4 +1,5 @@
-"""Large-N checks of the spectral solvers (slow: run with ``pytest -m slow``)."""
+"""Large-N checks of the spectral solvers, and of the time domain against them (slow:
+run with ``pytest -m slow``)."""
 from functools import lru_cache
 
 import numpy as np
@@ -56,11 +57,12 @@ def test_self_tuning_converges_at_N_1000(target):
     assert stability(modes(r.model)).max_growth < 0
 
 
-def test_slow_online_rule_holds_the_spectral_fixed_point_at_N_1000():
+def test_online_rule_holds_the_spectral_fixed_point_at_N_1000():
     """Time domain vs spectral at N = 1000: the online rule started at the 5x spectral
     fixed point C* with tau_a = 1000 s (averaging number ~10-200, adaptation.py) keeps
     every point's time-domain <h^2> within N_SIGMA = 4 AR(1)-corrected standard
-    errors of h0^2 = (5x passive RMS)^2 (100 model-s, burn-in 20 s; ~4 min)."""
+    errors of self_tune's h0^2 = (5x passive RMS)^2 (the run computes its own h0 the
+    same way). 100 model-s, burn-in 20 s: ~3 min after the 5x self_tune (2026-12-14)."""
     from timesim.config import load_config
     from timesim.experiments.timedomain import R1_MAX, batch_lag1
     from timesim.run import run

@@ -54,8 +54,9 @@ du/dt = -(1 - m/h0^2)/tau_a):
 
 The rule averages h^2 over ~T_r, so u fluctuates with relative variance ~ tau_h / T_r
 = g / (xi u^2 tau_a); in a one-point model (mean h^2 relaxing at rate 1/tau_h, m its
-EMA) the loop is linearly stable only if T_r (1/tau_avg + 1/tau_h) > 1. :func:`averaging_number` is T_r / tau_h with g = 1:
-where it is not >> 1, u swings to the clamp and the target is missed. It falls as
+EMA) the loop is linearly stable only if T_r (1/tau_avg + 1/tau_h) > 1.
+:func:`averaging_number` is T_r / tau_h with g = 1: where it is not >> 1, u swings
+to the clamp and the target is missed. It falls as
 1/u^2 toward criticality, so high targets need long tau_a (exp. 11, 5x, N = 1000, number
 at the time-averaged C, 5-95 % over x: tau_a = 10 s, 0.1-3, u/u* swings by ~1.3 RMS, 27 %
 of the time at the clamp, median <h^2>/h0^2 0.92; tau_a = 1000 s from the fixed point,
