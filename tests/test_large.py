@@ -64,7 +64,7 @@ def test_online_rule_holds_the_spectral_fixed_point_at_N_1000():
     errors of self_tune's h0^2 = (5x passive RMS)^2 (the run computes its own h0 the
     same way). 100 model-s, burn-in 20 s: ~3 min after the 5x self_tune (2026-12-14)."""
     from timesim.config import load_config
-    from timesim.experiments.timedomain import R1_MAX, batch_lag1
+    from timesim._runstats import ar1_stderr, batch_lag1
     from timesim.run import run
 
     r = _tuned(5.0)
@@ -76,8 +76,7 @@ def test_online_rule_holds_the_spectral_fixed_point_at_N_1000():
         'activity.type="profile"', f"activity.profile={[float(v) for v in r.model.C]!r}"])
     out = run(cfg, progress=False)
     assert out.status == "completed", out.message
-    r1 = np.clip(batch_lag1(out.series["batch_mean_square"]), 0.0, R1_MAX)
-    err = out.mean_square_stderr * np.sqrt((1 + r1) / (1 - r1))
+    err = ar1_stderr(out.mean_square_stderr, batch_lag1(out.series["batch_mean_square"]))
     z = (out.mean_square - r.h0 ** 2) / err
     assert np.all(np.isfinite(z))
     assert np.max(np.abs(z)) <= 4.0, (np.argmax(np.abs(z)), np.max(np.abs(z)))

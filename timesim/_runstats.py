@@ -19,3 +19,23 @@ def batch_statistics(bsum, bsq, n_b: int, total_h2, n_total: int, h2_sum, n_sum:
         else:
             err = np.full(mean.shape, np.nan)
     return mean, err, member
+
+
+R1_MAX = 0.9   # largest batch lag-1 autocorrelation used in the AR(1) correction
+
+
+def batch_lag1(B) -> np.ndarray:
+    """Lag-1 autocorrelation of the batch means B (n_b, N-1, M) per point, averaged over
+    members (NaN with fewer than 4 batches)."""
+    if B.shape[0] < 4:
+        return np.full(B.shape[1], np.nan)
+    d = B - B.mean(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.nanmean((d[1:] * d[:-1]).sum(axis=0) / (d * d).sum(axis=0), axis=1)
+
+
+def ar1_stderr(stderr, r1) -> np.ndarray:
+    """The batch-means standard error corrected for correlated batches:
+    stderr x sqrt((1 + r1)/(1 - r1)), r1 (from :func:`batch_lag1`) clipped to [0, R1_MAX]."""
+    r = np.clip(r1, 0.0, R1_MAX)
+    return stderr * np.sqrt((1 + r) / (1 - r))

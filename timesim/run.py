@@ -59,7 +59,7 @@ import numpy as np
 from . import runfile
 from ._runloop import _Loop
 from ._runplan import _Run
-from ._runstats import batch_statistics
+from ._runstats import batch_lag1, batch_statistics
 from .params import Config
 
 
@@ -205,12 +205,7 @@ def info(path) -> dict:
         rms = np.sqrt(mean)
         rms_err = err / (2 * rms)
     B = se["batch_mean_square"]
-    lag1 = None
-    if B.shape[0] >= 4:
-        d = B - B.mean(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r1 = (d[1:] * d[:-1]).sum(axis=0) / (d * d).sum(axis=0)
-        lag1 = float(np.nanmax(np.nanmean(r1, axis=1)))
+    lag1 = float(np.nanmax(batch_lag1(B))) if B.shape[0] >= 4 else None
     C = np.asarray(ck["C"])
     wall = float(ck["wall_s"])
     out = {

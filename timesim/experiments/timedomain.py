@@ -46,7 +46,6 @@ from . import ExperimentResult, Options
 TWO_PI = 2.0 * math.pi
 REFERENCE_TOL = 1e-6     # relative accuracy of the spectral <h^2> that sets h0
 N_SIGMA = 4.0            # error bars: standard errors per reported tolerance
-R1_MAX = 0.9             # largest batch lag-1 autocorrelation used in the AR(1) correction
 
 
 # --------------------------------------------------------------------------- run files
@@ -141,21 +140,12 @@ def _spectral_at(config, C) -> tuple[np.ndarray, str]:
     return mean_square_height(model, noise_spectrum(config.noise), tol=1e-4).value, "stable"
 
 
-def batch_lag1(B) -> np.ndarray:
-    """Lag-1 autocorrelation of the batch means B (n_b, N-1, M) per point, averaged over
-    members (NaN with fewer than 4 batches)."""
-    if B.shape[0] < 4:
-        return np.full(B.shape[1], np.nan)
-    d = B - B.mean(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.nanmean((d[1:] * d[:-1]).sum(axis=0) / (d * d).sum(axis=0), axis=1)
-
-
 def _tuning_case(config, folder, label, reference_f, tune, progress, reference=None, *,
                  from_fixed_point: bool = False) -> dict:
     """One online-tuning run and its spectral counterpart, as plain arrays; ``reference``:
     :func:`_reference` of this config, if already computed; ``from_fixed_point``: the run
     starts at the spectral fixed point C* instead of the config's C."""
+    from .._runstats import ar1_stderr, batch_lag1
     from ..adaptation import at_clamp, averaging_number, design_adaptation
     from ..model import design
 
@@ -195,8 +185,7 @@ def _tuning_case(config, folder, label, reference_f, tune, progress, reference=N
         "t": t, "C_xt": C_xt, "C_mean": C_mean, "C_std": C_late.std(axis=(0, 2)),
         "C_100": st["C_100"], "h0": st["h0"], "passive_rms": st["passive_rms"],
         "mean_square": ck["mean_square"], "mean_square_stderr": ck["mean_square_stderr"],
-        "batch_lag1": r1, "mean_square_stderr_ar1": ck["mean_square_stderr"] * np.sqrt(
-            (1 + np.clip(r1, 0.0, R1_MAX)) / (1 - np.clip(r1, 0.0, R1_MAX))),
+        "batch_lag1": r1, "mean_square_stderr_ar1": ar1_stderr(ck["mean_square_stderr"], r1),
         "C_ref": C_ref, "ref_mean_square": ms_ref, "ref_status": ref_status,
         "ms_at_C_mean": ms_on, "ms_at_C_mean_status": on_status,
         "clamp_time": clamped.mean(axis=1),
@@ -217,7 +206,7 @@ _CASE_ARRAYS = {
     "mean_square_stderr": ("m^2", "its batch-means standard error"),
     "batch_lag1": ("1", "lag-1 autocorrelation of the batch means per point (member mean)"),
     "mean_square_stderr_ar1": ("m^2", "stderr x sqrt((1 + r1)/(1 - r1)), r1 = batch_lag1 "
-                               "clipped to [0, R1_MAX]: corrected for correlated batches"),
+                               "clipped to [0, 0.9]: corrected for correlated batches"),
     "C_ref": ("1", "spectral fixed point of the self-tuning"),
     "ref_mean_square": ("m^2", "spectral <h^2> at C_ref"),
     "ms_at_C_mean": ("m^2", "spectral <h^2> with the time-averaged online C (NaN: unstable)"),
