@@ -126,18 +126,18 @@ def _reference(config, reference_f: float, tune: bool = True):
         f"iterations, residual {t.residual:.3g}"
 
 
-def _spectral_at(config, C) -> tuple[np.ndarray, str]:
-    """Spectral <h^2> (m^2) of the config's mechanics with activity C, or NaN if unstable."""
+def _spectral_at(model) -> tuple[np.ndarray, str]:
+    """Spectral <h^2> (m^2) of ``model`` under its config's [noise], or NaN if unstable."""
     from ..eigen import stability_fast
     from ..freqdomain import mean_square_height
-    from ..model import design
     from ..noise import noise_spectrum
 
-    model = design(config).with_activity(C)
     s = stability_fast(model)
     if not s.stable:
-        return np.full(C.size, np.nan), f"unstable (max growth rate {s.max_growth:.3g} 1/s)"
-    return mean_square_height(model, noise_spectrum(config.noise), tol=1e-4).value, "stable"
+        return np.full(model.x.size, np.nan), \
+            f"unstable (max growth rate {s.max_growth:.3g} 1/s)"
+    return mean_square_height(model, noise_spectrum(model.config.noise), tol=1e-4).value, \
+        "stable"
 
 
 def _tuning_case(config, folder, label, reference_f, tune, progress, reference=None, *,
@@ -169,11 +169,12 @@ def _tuning_case(config, folder, label, reference_f, tune, progress, reference=N
     late = t >= run_cfg.simulation.burn_in
     C_late = se["C"][late]                                    # (n, N-1, M)
     C_mean = C_late.mean(axis=(0, 2))
-    ms_on, on_status = _spectral_at(run_cfg, C_mean)
+    model = design(run_cfg)
+    at_mean = model.with_activity(C_mean)
+    ms_on, on_status = _spectral_at(at_mean)
     r1 = batch_lag1(se["batch_mean_square"])
     n_pts = C_late.shape[1]
     clamped = at_clamp(np.moveaxis(C_late, 1, 0).reshape(n_pts, -1), st["C_lo"], st["C_hi"])
-    model = design(run_cfg)
     ad = design_adaptation(model, h0=st["h0"], C_100=st["C_100"])
     return {
         "label": label, "path": data["path"], "status": ck["status"], "message": ck["message"],
@@ -189,7 +190,7 @@ def _tuning_case(config, folder, label, reference_f, tune, progress, reference=N
         "C_ref": C_ref, "ref_mean_square": ms_ref, "ref_status": ref_status,
         "ms_at_C_mean": ms_on, "ms_at_C_mean_status": on_status,
         "clamp_time": clamped.mean(axis=1),
-        "averaging_number": averaging_number(model.with_activity(C_mean), ad),
+        "averaging_number": averaging_number(at_mean, ad),
         "start": "spectral fixed point" if from_fixed_point else "config's C",
     }
 
