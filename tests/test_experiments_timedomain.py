@@ -187,6 +187,10 @@ def test_run_files_are_reused_and_resumed(tmp_path):
 @pytest.mark.parametrize("kind, table, match", [
     ("online_tuning", {"settings": [[1.0]]}, r"settings\[0\] = \[1.0\]"),
     ("online_tuning", {"reference_f": 2.0}, r"reference_f = 2.0: must be"),
+    ("online_tuning", {"hold": [[10.0, -1.0]]}, r"hold\[0\] = \[10.0, -1.0\]"),
+    ("online_tuning", {"hold": [[10.0, 0.5]], "hold_duration": 5.0, "hold_burn_in": 5.0},
+     r"hold_burn_in = 5.0: must be < hold_duration = 5.0"),
+    ("online_tuning", {"hold_duration": 0.0}, r"hold_duration = 0.0: must be finite"),
     ("inactive_band_tuning", {"spectral_tune": 1}, r"spectral_tune = 1: expected bool"),
     ("stiffness_noise_tuning", {"seeds": [-1]}, r"seeds = \[-1\]"),
     ("cochleagram", {"sound": "noise"}, r"sound = 'noise'"),
