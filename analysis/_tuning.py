@@ -17,6 +17,17 @@ def cases(d: dict) -> list[dict]:
     return out
 
 
+def settled(c: dict) -> bool:
+    """True for a ``settle`` case (started at another case's time-averaged C)."""
+    return str(c.get("start", "")).startswith("time-averaged C")
+
+
+def case_name(c: dict) -> str:
+    """'τa = 10 s', or for a settle case 'τa = 100 s, from the first run's average'."""
+    name = f"τa = {float(c['tau_a']):g} s"
+    return name + ", from the first run's average" if settled(c) else name
+
+
 def band_shading(ax, d):
     """Shade the inactive band (where ``active`` is False) on an x (mm) axis."""
     off = ~np.asarray(d["active"], bool)
@@ -41,11 +52,14 @@ def profile_panel(ax, d, c, color="C0", label=""):
     ax.set_ylabel("<h²> / h0² (1)")
 
 
-def rms_panel(ax, d, c, color="C0", label=""):
-    """RMS height profiles: time domain, target h0, passive, spectral fixed point."""
+def rms_panel(ax, d, c, color="C0", label="", references=True):
+    """RMS height profiles: time domain and (``references``) target h0, passive and
+    spectral fixed point (the same for a case's settle run, so drawn once)."""
     x = d["x"] * 1e3
     ax.semilogy(x, np.sqrt(c["mean_square"]), ".", ms=3, color=color,
                 label=f"time domain {label}".rstrip())
+    if not references:
+        return
     ax.semilogy(x, c["h0"], "-", lw=1.0, color=color, alpha=0.7, label=f"target h0 {label}".rstrip())
     ax.semilogy(x, np.sqrt(c["ref_mean_square"]), "--", lw=0.8, color=color,
                 label=f"spectral fixed point {label}".rstrip())
@@ -54,16 +68,18 @@ def rms_panel(ax, d, c, color="C0", label=""):
     ax.set_ylabel("RMS height (m)")
 
 
-def c_panel(ax, d, c, color="C0", label=""):
-    """Time-averaged online C/C_100 (band: ±1 std over time) vs the spectral fixed point."""
+def c_panel(ax, d, c, color="C0", label="", references=True):
+    """Time-averaged online C/C_100 (band: ±1 std over time) vs (``references``) the
+    spectral fixed point."""
     x = d["x"] * 1e3
     s = c["C_100"]
     with np.errstate(invalid="ignore", divide="ignore"):
         m, sd, ref = c["C_mean"] / s, c["C_std"] / np.abs(s), c["C_ref"] / s
     ax.plot(x, m, "-", lw=1.0, color=color, label=f"online, time average {label}".rstrip())
     ax.fill_between(x, m - sd, m + sd, color=color, alpha=0.2, lw=0)
-    ax.plot(x, ref, "--", lw=0.9, color="k" if not label else color,
-            label=f"spectral fixed point {label}".rstrip())
+    if references:
+        ax.plot(x, ref, "--", lw=0.9, color="k" if not label else color,
+                label=f"spectral fixed point {label}".rstrip())
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("C / C_100 (1)")
 
@@ -78,9 +94,9 @@ def case_figure(d, styles, name):
     cs = cases(d)
     fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
     for c, (col, lab) in zip(cs, styles(cs)):
-        rms_panel(ax[0], d, c, color=col, label=lab)
+        rms_panel(ax[0], d, c, color=col, label=lab, references=not settled(c))
         profile_panel(ax[1], d, c, color=col, label=lab)
-        c_panel(ax[2], d, c, color=col, label=lab)
+        c_panel(ax[2], d, c, color=col, label=lab, references=not settled(c))
     ax[0].set_title("RMS height")
     ax[1].set_title("<h²>/h0²")
     ax[2].set_title("C / C_100: online vs spectral fixed point")

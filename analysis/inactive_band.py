@@ -6,30 +6,34 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ._common import figure_main, read, save, title
-from ._tuning import band_shading, c_panel, cases, profile_panel, rms_panel
+from ._tuning import band_shading, case_name, cases, profile_panel, rms_panel
 
 
 def plot(result, out_dir):
     """Draw the inactive-band figure of ``result`` into ``out_dir``."""
     d = read(result)
-    c = cases(d)[0]
+    cs = cases(d)
+    c = cs[0]
     x = d["x"] * 1e3
     fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
-    rms_panel(ax[0], d, c)
+    for i, ci in enumerate(cs):       # the run from C = 0, then any settle run
+        rms_panel(ax[0], d, ci, color=f"C{i}", label=case_name(ci) if len(cs) > 1 else "",
+                  references=i == 0)
+        profile_panel(ax[1], d, ci, color=f"C{i}",
+                      label=case_name(ci) if len(cs) > 1 else "")
     band_shading(ax[0], d)
     ax[0].set_title("RMS height")
-    ax[0].legend(fontsize=7)
-    profile_panel(ax[1], d, c)
+    ax[0].legend(fontsize=6)
     band_shading(ax[1], d)
     ax[1].set_title("<h²>/h0²: time domain vs spectral at the time-averaged C")
-    ax[1].legend(fontsize=7)
+    ax[1].legend(fontsize=6)
     a = ax[2]
     with np.errstate(invalid="ignore", divide="ignore"):
         u = c["C_xt"] / c["C_100"][None]
     mesh = a.pcolormesh(x, c["t"], u, shading="auto", cmap="viridis", rasterized=True)
     a.set_xlabel("x (mm)")
     a.set_ylabel("model time t (s)")
-    a.set_title("C(x, t) / C_100(x) (0 in the band)")
+    a.set_title(f"C(x, t) / C_100(x), {case_name(c)} (0 in the band)")
     fig.colorbar(mesh, ax=a, label="C / C_100 (1)")
     fig.suptitle(title(d, d["attrs"].get("title", "inactive band")) +
                  f"; spectral: {c['ref_status']}", fontsize=10)

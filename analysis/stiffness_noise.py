@@ -4,13 +4,13 @@ the time-averaged C, and the tuned C against the spectral fixed point."""
 from __future__ import annotations
 
 from ._common import figure_main, read, save
-from ._tuning import case_figure
+from ._tuning import case_figure, case_name
 
 
 def plot(result, out_dir):
     """Draw the stiffness-noise figure of ``result`` into ``out_dir``."""
     d = read(result)
-    fig = case_figure(d, lambda cs: [(f"C{i}", f"seed {c['seed']}")
+    fig = case_figure(d, lambda cs: [(f"C{i}", f"seed {c['seed']}, {case_name(c)}")
                                      for i, c in enumerate(cs)], "stiffness noise")
     return save(fig, out_dir, d["attrs"].get("experiment", "stiffness_noise"))
 

@@ -99,11 +99,31 @@ def test_inactive_band_stays_exactly_zero(quick):
     band = ~d["active"].astype(bool)
     x, L = d["x"], 0.035
     assert np.array_equal(band, (x > 0.45 * L) & (x < 0.55 * L)) and band.sum() >= 5
-    C = d["C_xt_0"]
-    assert C.shape[0] > 10
-    assert np.all(C[:, band] == 0.0)
-    assert np.all(d["C_mean_0"][band] == 0.0)
-    assert np.all(d["C_mean_0"][~band] != 0.0)      # and the rest did adapt
+    for i in range(int(d["attrs"]["n_cases"])):     # the run from C = 0 and its settle run
+        C = d[f"C_xt_{i}"]
+        assert C.shape[0] > 10
+        assert np.all(C[:, band] == 0.0)
+        assert np.all(d[f"C_mean_{i}"][band] == 0.0)
+        assert np.all(d[f"C_mean_{i}"][~band] != 0.0)      # and the rest did adapt
+
+
+@pytest.mark.parametrize("name", ["td12_inactive_band", "td14_coloured_noise"])
+def test_settle_runs_start_at_the_first_runs_average(quick, name):
+    """Each case from C = 0 is followed by its ``settle`` run, whose first record is the
+    first run's time-averaged C and whose tau_a is the settle one (the quick variants
+    set it, twice the config's)."""
+    d = _read(quick(name))
+    a = d["attrs"]
+    n = int(a["n_cases"])
+    assert n >= 2 and n % 2 == 0
+    for i in range(0, n, 2):
+        assert a[f"case{i}_start"] == "config's C"
+        assert a[f"case{i + 1}_start"] == f"time-averaged C of {a[f'case{i}_label']}"
+        assert a[f"case{i + 1}_label"].startswith(f"settle-{a[f'case{i}_label']}-")
+        assert a[f"case{i + 1}_tau_a"] == 2 * a[f"case{i}_tau_a"]
+        # equal up to the rounding of a mean of values at the clamp (clipped back into it)
+        np.testing.assert_allclose(d[f"C_xt_{i + 1}"][0], d[f"C_mean_{i}"], rtol=1e-13, atol=0)
+        assert np.array_equal(d[f"h0_{i + 1}"], d[f"h0_{i}"])
 
 
 def test_unstable_growth_caught_and_rate_matches_eigenvalue(quick):
@@ -192,6 +212,11 @@ def test_run_files_are_reused_and_resumed(tmp_path):
      r"hold_burn_in = 5.0: must be < hold_duration = 5.0"),
     ("online_tuning", {"hold_duration": 0.0}, r"hold_duration = 0.0: must be finite"),
     ("inactive_band_tuning", {"spectral_tune": 1}, r"spectral_tune = 1: expected bool"),
+    ("inactive_band_tuning", {"settle": [100.0]}, r"settle = \[100.0\]: expected \[tau_a"),
+    ("coloured_noise_tuning", {"settle": [[100.0, 0.5]]}, r"settle = \[\[100.0, 0.5\]\]"),
+    ("stiffness_noise_tuning", {"settle": [100.0, 0.5], "settle_duration": 5.0,
+                                "settle_burn_in": 6.0},
+     r"settle_burn_in = 6.0: must be < settle_duration = 5.0"),
     ("stiffness_noise_tuning", {"seeds": [-1]}, r"seeds = \[-1\]"),
     ("cochleagram", {"sound": "noise"}, r"sound = 'noise'"),
     ("unstable_growth", {"delays": 0}, r"delays = 0"),

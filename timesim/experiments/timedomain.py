@@ -141,10 +141,10 @@ def _spectral_at(model) -> tuple[np.ndarray, str]:
 
 
 def _tuning_case(config, folder, label, reference_f, tune, progress, reference=None, *,
-                 from_fixed_point: bool = False) -> dict:
+                 start=None, start_name: str = "config's C") -> dict:
     """One online-tuning run and its spectral counterpart, as plain arrays; ``reference``:
-    :func:`_reference` of this config, if already computed; ``from_fixed_point``: the run
-    starts at the spectral fixed point C* instead of the config's C."""
+    :func:`_reference` of this config, if already computed; ``start``: C(x) the run
+    starts from instead of the config's C, described by ``start_name``."""
     from .._runstats import ar1_stderr, batch_lag1
     from ..adaptation import at_clamp, averaging_number, design_adaptation
     from ..model import design
@@ -153,12 +153,9 @@ def _tuning_case(config, folder, label, reference_f, tune, progress, reference=N
     run_cfg = config
     if reference_f > 0:
         run_cfg = _with(config, [f"adaptation.profile={[float(v) for v in h0_ref]!r}"])
-    if from_fixed_point:
-        if not np.all(np.isfinite(C_ref)):
-            raise ValueError(f"case {label}: starting at the spectral fixed point needs it "
-                             "(reference_f > 0, or spectral_tune = true)")
+    if start is not None:
         run_cfg = _with(run_cfg, ['activity.type="profile"',
-                                  f"activity.profile={[float(v) for v in C_ref]!r}"])
+                                  f"activity.profile={[float(v) for v in start]!r}"])
     if not run_cfg.adaptation.enabled:
         raise ValueError("[adaptation] enabled = false: the tuning experiments need online "
                          "adaptation (set enabled = true)")
@@ -191,7 +188,7 @@ def _tuning_case(config, folder, label, reference_f, tune, progress, reference=N
         "ms_at_C_mean": ms_on, "ms_at_C_mean_status": on_status,
         "clamp_time": clamped.mean(axis=1),
         "averaging_number": averaging_number(at_mean, ad),
-        "start": "spectral fixed point" if from_fixed_point else "config's C",
+        "start": start_name, "C_bounds": (st["C_lo"], st["C_hi"]),
     }
 
 
@@ -266,6 +263,59 @@ def _tuning_options(options: Options):
             options.take("spectral_tune", True, kind=bool), _run_dir_option(options))
 
 
+def _check_pair(key: str, s) -> tuple[float, float]:
+    """``s`` as (tau_a, tau_avg), both > 0 (s), or a ValueError naming ``key``."""
+    if not isinstance(s, list) or len(s) != 2 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in s):
+        raise ValueError(f"experiment.{key} = {s!r}: expected [tau_a, tau_avg] with both > 0 "
+                         "(s)")
+    return float(s[0]), float(s[1])
+
+
+def _timing_options(options: Options, prefix: str, sim) -> tuple[float, float]:
+    """(``<prefix>_duration``, ``<prefix>_burn_in``) in s, defaults the config's, burn-in
+    < duration."""
+    duration = options.take(f"{prefix}_duration", sim.duration, lo=1e-9)
+    burn_in = options.take(f"{prefix}_burn_in", sim.burn_in, lo=0.0)
+    if burn_in >= duration:
+        raise ValueError(f"experiment.{prefix}_burn_in = {burn_in!r}: must be < "
+                         f"{prefix}_duration = {duration!r} (s)")
+    return duration, burn_in
+
+
+def _retimed(config, tau_a, tau_avg, duration, burn_in):
+    return _with(config, [f"adaptation.tau_a={tau_a!r}", f"adaptation.tau_avg={tau_avg!r}",
+                          f"simulation.duration={duration!r}",
+                          f"simulation.burn_in={burn_in!r}"])
+
+
+def _settle_option(options: Options, config):
+    """The ``settle`` option of Exps. 12-14: None, or (tau_a, tau_avg, duration, burn_in)
+    of a second run per case started at that case's time-averaged C (``settle_duration``,
+    ``settle_burn_in``: s, default the config's)."""
+    settle = options.take("settle", [], kind=(int, float))
+    timing = _timing_options(options, "settle", config.simulation)
+    return (*_check_pair("settle", settle), *timing) if settle else None
+
+
+def _settled_cases(config, folder, label, reference_f, tune, progress, settle) -> list[dict]:
+    """The online-tuning case of ``config`` and, with ``settle`` (see
+    :func:`_settle_option`), the run with the settle (tau_a, tau_avg) started at its
+    time-averaged C: a long tau_a from near the fixed point, for targets the config's
+    tau_a is too short to hold (:func:`timesim.adaptation.averaging_number`)."""
+    reference = _reference(config, reference_f, tune)
+    main = _tuning_case(config, folder, label, reference_f, tune, progress, reference)
+    if settle is None:
+        return [main]
+    tau_a, tau_avg = settle[:2]
+    # the mean of values at the clamp can round just outside it
+    start = np.clip(main["C_mean"], *main["C_bounds"])
+    return [main, _tuning_case(_retimed(config, *settle), folder,
+                               f"settle-{label}-tau_a{tau_a:g}-tau_avg{tau_avg:g}",
+                               reference_f, tune, progress, reference, start=start,
+                               start_name=f"time-averaged C of {label}")]
+
+
 def online_tuning(config, options: Options, progress) -> ExperimentResult:
     """Exp. 11: online self-tuning from the config's C (C = 0) with its [noise]; one run per
     ``settings`` entry [tau_a, tau_avg] (s), each lasting duration x tau_a / tau_a(config)
@@ -274,77 +324,81 @@ def online_tuning(config, options: Options, progress) -> ExperimentResult:
     ``hold_duration`` (s, default the config's duration) with burn-in ``hold_burn_in``
     (default the config's): does the rule stay at C*?"""
     reference_f, tune, run_dir = _tuning_options(options)
-    settings = options.take("settings", [], kind=list)
-    hold = options.take("hold", [], kind=list)
+    settings = [_check_pair(f"settings[{j}]", s)
+                for j, s in enumerate(options.take("settings", [], kind=list))]
+    hold = [_check_pair(f"hold[{j}]", s)
+            for j, s in enumerate(options.take("hold", [], kind=list))]
     sim = config.simulation
-    hold_duration = options.take("hold_duration", sim.duration, lo=1e-9)
-    hold_burn_in = options.take("hold_burn_in", sim.burn_in, lo=0.0)
+    hold_duration, hold_burn_in = _timing_options(options, "hold", sim)
     options.check_done()
-    for key, entries in (("settings", settings), ("hold", hold)):
-        for j, s in enumerate(entries):
-            if not isinstance(s, list) or len(s) != 2 or not all(
-                    isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
-                    for v in s):
-                raise ValueError(f"experiment.{key}[{j}] = {s!r}: expected [tau_a, tau_avg] "
-                                 "with both > 0 (s)")
-    if hold and hold_burn_in >= hold_duration:
-        raise ValueError(f"experiment.hold_burn_in = {hold_burn_in!r}: must be < "
-                         f"hold_duration = {hold_duration!r} (s)")
     ad = config.adaptation
     runs = [(ad.tau_a, ad.tau_avg, sim.duration, sim.burn_in, False)]
-    for tau_a, tau_avg in (tuple(map(float, s)) for s in settings):
+    for tau_a, tau_avg in settings:
         scale = tau_a / ad.tau_a
         runs.append((tau_a, tau_avg, sim.duration * scale, sim.burn_in * scale, False))
-    runs += [(float(a), float(b), hold_duration, hold_burn_in, True) for a, b in hold]
+    runs += [(a, b, hold_duration, hold_burn_in, True) for a, b in hold]
     cases = []
     reference = _reference(config, reference_f, tune)   # the same for every setting
+    C_ref = reference[1]
+    if hold and not np.all(np.isfinite(C_ref)):
+        raise ValueError("experiment.hold: starting at the spectral fixed point needs it "
+                         "(reference_f > 0, or spectral_tune = true)")
     with _run_folder(run_dir) as folder:
         for tau_a, tau_avg, duration, burn_in, from_c in runs:
-            cfg = _with(config, [f"adaptation.tau_a={tau_a!r}", f"adaptation.tau_avg={tau_avg!r}",
-                                 f"simulation.duration={duration!r}",
-                                 f"simulation.burn_in={burn_in!r}"])
+            cfg = _retimed(config, tau_a, tau_avg, duration, burn_in)
             label = ("hold-" if from_c else "") + f"tau_a{tau_a:g}-tau_avg{tau_avg:g}"
-            cases.append(_tuning_case(cfg, folder, label, reference_f, tune, progress,
-                                      reference, from_fixed_point=from_c))
+            cases.append(_tuning_case(
+                cfg, folder, label, reference_f, tune, progress, reference,
+                start=C_ref if from_c else None,
+                start_name="spectral fixed point" if from_c else "config's C"))
     return _tuning_result(config, cases)
 
 
 def inactive_band_tuning(config, options: Options, progress) -> ExperimentResult:
-    """Exp. 12: online self-tuning with the [activity] inactive band (C = 0 there)."""
+    """Exp. 12: online self-tuning with the [activity] inactive band (C = 0 there), and
+    optionally a ``settle`` run (:func:`_settle_option`)."""
     reference_f, tune, run_dir = _tuning_options(options)
+    settle = _settle_option(options, config)
     options.check_done()
     if config.activity.inactive is None:
         raise ValueError("[activity] inactive: not set; this experiment needs a band [a, b]")
     with _run_folder(run_dir) as folder:
-        case = _tuning_case(config, folder, "inactive_band", reference_f, tune, progress)
-    return _tuning_result(config, [case])
+        cases = _settled_cases(config, folder, "inactive_band", reference_f, tune, progress,
+                               settle)
+    return _tuning_result(config, cases)
 
 
 def stiffness_noise_tuning(config, options: Options, progress) -> ExperimentResult:
-    """Exp. 13: online self-tuning with multiplicative stiffness noise, one run per seed."""
+    """Exp. 13: online self-tuning with multiplicative stiffness noise, one run per seed
+    (and its ``settle`` run, :func:`_settle_option`)."""
     reference_f, tune, run_dir = _tuning_options(options)
     seeds = options.take("seeds", [1, 2, 3], kind=int, lo=0)
+    settle = _settle_option(options, config)
     options.check_done()
     if config.stiffness.noise <= 0:
         raise ValueError(f"[stiffness] noise = {config.stiffness.noise}: must be > 0 here")
     if not isinstance(seeds, list) or not seeds:
         raise ValueError(f"experiment.seeds = {seeds!r}: expected a non-empty list")
     with _run_folder(run_dir) as folder:
-        cases = [_tuning_case(_with(config, [f"stiffness.seed={s}"]), folder, f"seed{s}",
-                              reference_f, tune, progress) for s in seeds]
+        cases = [c for s in seeds for c in _settled_cases(
+            _with(config, [f"stiffness.seed={s}"]), folder, f"seed{s}", reference_f, tune,
+            progress, settle)]
     return _tuning_result(config, cases)
 
 
 def coloured_noise_tuning(config, options: Options, progress) -> ExperimentResult:
-    """Exp. 14: online self-tuning under each noise colour of ``colors``."""
+    """Exp. 14: online self-tuning under each noise colour of ``colors`` (and its
+    ``settle`` run, :func:`_settle_option`)."""
     reference_f, tune, run_dir = _tuning_options(options)
     colors = options.take("colors", ["pink", "blue"], kind=str)
+    settle = _settle_option(options, config)
     options.check_done()
     if not isinstance(colors, list) or not colors:
         raise ValueError(f"experiment.colors = {colors!r}: expected a non-empty list")
     with _run_folder(run_dir) as folder:
-        cases = [_tuning_case(_with(config, [f'noise.color="{c}"']), folder, c,
-                              reference_f, tune, progress) for c in colors]
+        cases = [c for col in colors for c in _settled_cases(
+            _with(config, [f'noise.color="{col}"']), folder, col, reference_f, tune,
+            progress, settle)]
     return _tuning_result(config, cases)
 
 
