@@ -28,12 +28,18 @@ def plot(result, out_dir):
     ax[1].set_title("<h²>/h0²: time domain vs spectral at the time-averaged C")
     ax[1].legend(fontsize=6)
     a = ax[2]
+    # the runs one after the other: each settle run starts where the previous one ended
+    starts = np.cumsum([0.0] + [float(ci["model_time_s"]) for ci in cs[:-1]])
+    t = np.concatenate([ci["t"] + t0 for ci, t0 in zip(cs, starts)])
     with np.errstate(invalid="ignore", divide="ignore"):
-        u = c["C_xt"] / c["C_100"][None]
-    mesh = a.pcolormesh(x, c["t"], u, shading="auto", cmap="viridis", rasterized=True)
+        u = np.vstack([ci["C_xt"] for ci in cs]) / c["C_100"][None]
+    mesh = a.pcolormesh(x, t, u, shading="auto", cmap="viridis", rasterized=True)
+    for ci, t0 in zip(cs[1:], starts[1:]):
+        a.axhline(t0, color="w", lw=0.8, ls="--")
     a.set_xlabel("x (mm)")
     a.set_ylabel("model time t (s)")
-    a.set_title(f"C(x, t) / C_100(x), {case_name(c)} (0 in the band)")
+    a.set_title("C(x, t) / C_100(x), 0 in the band: " +
+                ", then ".join(f"τa = {float(ci['tau_a']):g} s" for ci in cs), fontsize=9)
     fig.colorbar(mesh, ax=a, label="C / C_100 (1)")
     fig.suptitle(title(d, d["attrs"].get("title", "inactive band")) +
                  f"; spectral: {c['ref_status']}", fontsize=10)
