@@ -17,6 +17,12 @@ def cases(d: dict) -> list[dict]:
     return out
 
 
+def running_median(y, k: int):
+    """Median of y over a centred window of k points (shorter at the ends)."""
+    h = k // 2
+    return np.array([np.median(y[max(0, j - h): j + h + 1]) for j in range(y.size)])
+
+
 def settled(c: dict) -> bool:
     """True for a ``settle`` case (started at another case's time-averaged C)."""
     return str(c.get("start", "")).startswith("time-averaged C")

@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ._common import figure_main, read, save, title
-from ._tuning import c_panel, cases, rms_panel
+from ._tuning import c_panel, cases, rms_panel, running_median
 
 SMOOTH_DIVISOR = 40  # running-median window: N / 40 points (25 at N = 1000)
 
@@ -43,7 +43,7 @@ def plot(result, out_dir):
     a = ax[1, 0]
     k = max(3, x.size // SMOOTH_DIVISOR)
     for i, c in enumerate(cs):
-        a.plot(x, _running_median(c["mean_square"] / c["h0"] ** 2, k), "-", lw=1.0,
+        a.plot(x, running_median(c["mean_square"] / c["h0"] ** 2, k), "-", lw=1.0,
                color=f"C{i}", label=_label(c))
     a.axhline(1.0, color="k", lw=0.6, ls=":")
     a.set_xlabel("x (mm)")
@@ -67,12 +67,6 @@ def plot(result, out_dir):
                  f"; spectral: {c0['ref_status']}", fontsize=10)
     fig.tight_layout()
     return save(fig, out_dir, d["attrs"].get("experiment", "online_tuning"))
-
-
-def _running_median(y, k: int):
-    """Median of y over a centred window of k points (shorter at the ends)."""
-    h = k // 2
-    return np.array([np.median(y[max(0, j - h): j + h + 1]) for j in range(y.size)])
 
 
 def _label(c) -> str:

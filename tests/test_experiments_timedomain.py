@@ -107,7 +107,8 @@ def test_inactive_band_stays_exactly_zero(quick):
         assert np.all(d[f"C_mean_{i}"][~band] != 0.0)      # and the rest did adapt
 
 
-@pytest.mark.parametrize("name", ["td12_inactive_band", "td14_coloured_noise"])
+@pytest.mark.parametrize("name", ["td12_inactive_band", "td13_stiffness_noise",
+                                  "td14_coloured_noise"])
 def test_settle_runs_start_at_the_first_runs_average(quick, name):
     """Each case from C = 0 is followed by its ``settle`` run, whose first record is the
     first run's time-averaged C and whose tau_a is the settle one (the quick variants
