@@ -58,6 +58,12 @@ most basal points share one resonance peak (their rows of the Jacobian agree to
 controllable; their ratio stays 1.8-2.5e-3 from the passive one whatever C does,
 and max |1 - <h^2>/h0^2| cannot go much below ~1e-3 at 5x or 10x, while every
 other point reaches < 1e-4.
+
+Measured failure, blue noise 5x at N = 1000 ("stalled: no progress" at 0.040): at the
+apex-most point <h^2> is not monotone in the point's own u (others held); the stall
+is a local maximum of <h^2> (u = 0.71), and the target is met only on a steep branch
+near u = 0.066, beyond a fold, where Newton steps from the stall cannot go (README,
+Exp. 6).
 """
 from __future__ import annotations
 
