@@ -13,9 +13,11 @@ Kinds:
   (13), ``coloured_noise_tuning`` (14): online adaptation of C(x) from the config's
   activity (C = 0) under ear-canal noise, one run per *case* (11: (tau_a, tau_avg)
   settings, and ``hold`` runs started at the spectral fixed point; 13: stiffness seeds;
-  14: noise colours), each compared with the spectral fixed point and the spectral
-  <h^2> at the time-averaged online C, with the time at the clamp and the averaging
-  number (:func:`timesim.adaptation.averaging_number`) per point.
+  14: noise colours; in 12-14 each optionally followed by a ``settle`` run at another
+  (tau_a, tau_avg) started at its time-averaged C), each compared with the spectral
+  fixed point and the spectral <h^2> at the time-averaged online C, with the time at
+  the clamp and the averaging number (:func:`timesim.adaptation.averaging_number`)
+  per point.
 * ``unstable_growth`` (15): a click into an unstable model; the blow-up detector stops
   the run; the growth rates fitted to the recorded h(x, t) vs the eigenvalues.
 * ``cochleagram`` (16): BM response to a generated sound (WAV), passive vs active, as
