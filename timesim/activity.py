@@ -81,7 +81,9 @@ def cancelling_activity(K, xi, terms: KernelTerms, x, f,
 
     def F(w):
         C, g = C_at(w)
-        return K - w * w + C * g.real
+        # where Im g = 0 on the scan, C is inf and F may be nan: not a sign change
+        with np.errstate(invalid="ignore"):
+            return K - w * w + C * g.real
 
     w_res = _bracket_and_bisect(F, np.sqrt(K), x, "self-consistent resonance",
                                 pole=lambda w: kernel_response_at(terms, w).imag)
