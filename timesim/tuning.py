@@ -61,9 +61,11 @@ other point reaches < 1e-4.
 
 Measured failure, blue noise 5x at N = 1000 ("stalled: no progress" at 0.040): at the
 apex-most point <h^2> is not monotone in the point's own u (others held); the stall
-is a local maximum of <h^2> (u = 0.71), and the target is met only on a steep branch
-near u = 0.066, beyond a fold, where Newton steps from the stall cannot go (README,
-Exp. 6).
+(u = 0.707, 4.0 % short) is next to this branch's best (u = 0.69, 3.8 % short), and
+the target is met only on a steep branch near u = 0.066, beyond a fold, where Newton
+steps from the stall cannot go (README, Exp. 6). The local derivative does not show
+this: d log<h^2>/du there (-0.19, exact JVPs) is 0.13 of an isolated resonance's
+-1/u, no weaker than at ordinary points of the coupled model (0.05-0.1, above).
 """
 from __future__ import annotations
 
