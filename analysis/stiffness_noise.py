@@ -1,7 +1,7 @@
 """Online self-tuning with noisy stiffness (experiment stiffness_noise_tuning): per
 stiffness seed (and its settle run), <h^2>/h0^2 along x as a running median, its
 distribution over the points (time domain and the spectral <h^2> at the time-averaged
-C), and the RMS profile of the first case against target and passive."""
+C), and the RMS profile of the last case against target and passive."""
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
@@ -14,6 +14,7 @@ SMOOTH_MM = 1.0     # running-median window (mm)
 
 
 def _cdf(ax, y, **kw):
+    """Empirical distribution function of the finite values of y."""
     y = np.sort(y[np.isfinite(y)])
     ax.plot(y, np.arange(1, y.size + 1) / y.size, **kw)
 
