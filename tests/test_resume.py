@@ -176,3 +176,32 @@ def test_resume_refuses_missing_files_and_live_writers(tmp_path):
     with pytest.raises(ValueError, match="no such run file"):
         from timesim.run import resume
         resume(tmp_path / "nothing.h5")
+
+
+def test_read_run_retries_a_read_caught_mid_commit(monkeypatch):
+    """A reader can catch a live writer mid-commit (an object briefly unreadable: h5py
+    raises KeyError; seen in the SIGKILL test's polling). read_run retries such reads,
+    and after READ_RETRIES failures raises the error itself."""
+    import timesim.runfile as rf
+
+    calls = []
+
+    def flaky(path):
+        calls.append(path)
+        if len(calls) < 3:
+            raise KeyError("Unable to open object (component not found)")
+        return {"ok": path}
+
+    monkeypatch.setattr(rf, "_read_run_once", flaky)
+    monkeypatch.setattr(rf.time, "sleep", lambda s: None)
+    assert rf.read_run("f.h5") == {"ok": "f.h5"} and len(calls) == 3
+
+    def broken(path):
+        calls.append(path)
+        raise KeyError("gone")
+
+    calls.clear()
+    monkeypatch.setattr(rf, "_read_run_once", broken)
+    with pytest.raises(KeyError, match="gone"):
+        rf.read_run("f.h5")
+    assert len(calls) == rf.READ_RETRIES

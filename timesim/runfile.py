@@ -374,16 +374,37 @@ def read_checkpoint(f) -> dict:
         return {}
     sg = f[f"checkpoint/slot{active}"]
     out = {}
-    for name, ds in sg.items():
+    for name in sg:
+        ds = sg[name]      # KeyError, not None, if a writer's commit hides it for a moment
         v = ds[()]
         out[name] = _text(v) if ds.dtype.kind == "S" else v
     out["slot"] = active
     return out
 
 
+READ_RETRIES = 5    # reads of a file a writer is committing to, before giving up
+
+
+def _retry_read(read):
+    """``read()``, retried a few times (50, 100, .. ms apart) on KeyError/OSError: a SWMR
+    reader can catch a live writer mid-commit, when an object is briefly unreadable."""
+    for attempt in range(READ_RETRIES):
+        try:
+            return read()
+        except (KeyError, OSError):
+            if attempt == READ_RETRIES - 1:
+                raise
+            time.sleep(0.05 * (attempt + 1))
+
+
 def read_run(path) -> dict:
     """Everything in a run file: ``attrs``, ``config``, ``static``, ``series`` (valid rows
-    only), ``checkpoint`` (the active slot), ``units`` (name -> units)."""
+    only), ``checkpoint`` (the active slot), ``units`` (name -> units). Safe while a
+    writer is running (:func:`_retry_read`)."""
+    return _retry_read(lambda: _read_run_once(path))
+
+
+def _read_run_once(path) -> dict:
     with open_run(path) as f:
         ck = read_checkpoint(f)
         names = [_text(n) for n in f["series"].attrs["names"]]
@@ -405,9 +426,13 @@ def read_run(path) -> dict:
                 "series": series, "checkpoint": ck, "units": units}
 
 
-def _refuse_if_live(path: Path) -> None:
+def _checkpoint_of(path) -> dict:
     with open_run(path) as f:
-        ck = read_checkpoint(f)
+        return read_checkpoint(f)
+
+
+def _refuse_if_live(path: Path) -> None:
+    ck = _retry_read(lambda: _checkpoint_of(path))
     if ck and ck.get("status") == "running" and ck.get("host") == socket.gethostname() \
             and int(ck.get("pid", -1)) != os.getpid() and pid_alive(int(ck["pid"])):
         raise ValueError(f"{path}: is being written by process {int(ck['pid'])}, still "
