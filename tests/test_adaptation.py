@@ -247,6 +247,30 @@ def test_averaging_number_of_the_derivative_kernel_is_analytic(scaled):
     assert np.allclose(got[ad.active], xi * (1 - f) ** 2 * tau_a, rtol=1e-9)
 
 
+def test_info_reports_the_averaging_number_of_a_run(tmp_path):
+    """timesim info of an adaptive run: the averaging number at the mean recorded C after
+    the burn-in. tau_a = 1e6 s keeps C at C_100f (derivative kernel, u = 1 - f) to
+    ~1e-8 relative over the run, so it is xi u^2 tau_a; NaN in the inactive band."""
+    import argparse
+
+    from timesim.run import cmd_info, info
+
+    f, tau_a = 0.97, 1e6
+    text = (f'[model]\nN = 30\n[kernel]\ntype = "derivative"\n[activity]\ntype = "cancel"\n'
+            f'f = {f}\ninactive = [0.45, 0.55]\n[adaptation]\nenabled = true\n'
+            f'tau_a = {tau_a}\n[simulation]\nduration = 0.02\nburn_in = 0.01\n'
+            '[output]\nrecord_every = 0.002\n')
+    run(load_config(text=text), tmp_path / "r.h5", progress=False)
+    d = info(tmp_path / "r.h5")
+    A, xi = d["averaging_number"], load_config(text=text).model.xi
+    band = np.isnan(A)
+    assert d["averaging_C_records"] == 6 and 2 <= band.sum() <= 6
+    assert np.allclose(A[~band], xi * (1 - f) ** 2 * tau_a, rtol=1e-6)
+    human = cmd_info(argparse.Namespace(file=str(tmp_path / "r.h5"), json=False))[1]
+    assert f"median {xi * (1 - f) ** 2 * tau_a:.3g}" in human and \
+        f"< 1 at 0 of {(~band).sum()} points" in human
+
+
 def test_averaging_number_scales_with_the_rule_rate():
     """Zero-derivative kernel (C_100 != 1): the unscaled rule moves u by 1/(C_100 tau_a)
     per unit error instead of 1/tau_a, so its number is |C_100| times the scaled one."""

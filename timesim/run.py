@@ -252,7 +252,28 @@ def info(path) -> dict:
         hit = at_clamp(C, st["C_lo"], st["C_hi"])
         out["n_at_clamp"] = int(hit.sum())           # (point, member) pairs at a bound
         out["x_at_clamp_m"] = st["x"][hit.any(axis=1)]
+    if "h0" in st and "adapt_t" in se:
+        out.update(_averaging(data, out["burn_in_s"]))
     return out
+
+
+def _averaging(data, burn_in: float) -> dict:
+    """The averaging number (:func:`timesim.adaptation.averaging_number`) of an adaptive
+    run at its time-averaged C: the mean of the C records after ``burn_in`` (model s)
+    over time and members, or the current C while there are none."""
+    from .adaptation import averaging_number, design_adaptation
+    from .config import load_config
+    from .model import design
+
+    se, st = data["series"], data["static"]
+    late = np.asarray(se["adapt_t"]) >= burn_in
+    C_rec = np.asarray(se["C"])
+    C_avg = C_rec[late].mean(axis=(0, 2)) if late.any() else \
+        np.asarray(data["checkpoint"]["C"]).mean(axis=1)
+    model = design(load_config(text=data["config"]))
+    ad = design_adaptation(model, h0=st["h0"], C_100=st["C_100"])
+    return {"averaging_number": averaging_number(model.with_activity(C_avg), ad),
+            "averaging_C_records": int(late.sum())}
 
 
 # --------------------------------------------------------------------------- CLI
@@ -338,6 +359,17 @@ def cmd_info(args):
         xs = d["x_at_clamp_m"] * 1e3
         lines.append(("C at its clamp", f"{d['n_at_clamp']} point-member(s), x = "
                       f"{xs.min():.4g} .. {xs.max():.4g} mm (adaptation.clamp binds)"))
+    if "averaging_number" in d:
+        A = d["averaging_number"]
+        ok_a = np.isfinite(A)
+        if ok_a.any():
+            j = int(np.nanargmin(A))
+            at = (f"mean C of {d['averaging_C_records']} records after the burn-in"
+                  if d["averaging_C_records"] else "current C")
+            lines.append(("averaging number", f"median {np.nanmedian(A):.3g}, min {A[j]:.3g} "
+                          f"at x = {d['x_m'][j] * 1e3:.4g} mm, < 1 at "
+                          f"{int((A[ok_a] < 1).sum())} of {int(ok_a.sum())} points ({at}; "
+                          "needs >> 1 to hold the target)"))
     if d["model_s_per_wall_s"]:
         lines.append(("speed", f"{d['model_s_per_wall_s']:.3g} model-s per wall-s"))
     if d["message"]:
