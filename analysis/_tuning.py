@@ -60,15 +60,16 @@ def profile_panel(ax, d, c, color="C0", label=""):
 
 def rms_panel(ax, d, c, color="C0", label="", references=True):
     """RMS height profiles: time domain and (``references``) target h0, passive and
-    spectral fixed point (the same for a case's settle run, so drawn once)."""
+    spectral fixed point if computed (the same for a case's settle run, so drawn once)."""
     x = d["x"] * 1e3
     ax.semilogy(x, np.sqrt(c["mean_square"]), ".", ms=3, color=color,
                 label=f"time domain {label}".rstrip())
     if not references:
         return
     ax.semilogy(x, c["h0"], "-", lw=1.0, color=color, alpha=0.7, label=f"target h0 {label}".rstrip())
-    ax.semilogy(x, np.sqrt(c["ref_mean_square"]), "--", lw=0.8, color=color,
-                label=f"spectral fixed point {label}".rstrip())
+    if np.isfinite(c["ref_mean_square"]).any():      # NaN: spectral tuning not run
+        ax.semilogy(x, np.sqrt(c["ref_mean_square"]), "--", lw=0.8, color=color,
+                    label=f"spectral fixed point {label}".rstrip())
     ax.semilogy(x, c["passive_rms"], ":", lw=0.8, color=color, label=f"passive {label}".rstrip())
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("RMS height (m)")
@@ -76,14 +77,14 @@ def rms_panel(ax, d, c, color="C0", label="", references=True):
 
 def c_panel(ax, d, c, color="C0", label="", references=True):
     """Time-averaged online C/C_100 (band: ±1 std over time) vs (``references``) the
-    spectral fixed point."""
+    spectral fixed point, if computed."""
     x = d["x"] * 1e3
     s = c["C_100"]
     with np.errstate(invalid="ignore", divide="ignore"):
         m, sd, ref = c["C_mean"] / s, c["C_std"] / np.abs(s), c["C_ref"] / s
     ax.plot(x, m, "-", lw=1.0, color=color, label=f"online, time average {label}".rstrip())
     ax.fill_between(x, m - sd, m + sd, color=color, alpha=0.2, lw=0)
-    if references:
+    if references and np.isfinite(ref).any():
         ax.plot(x, ref, "--", lw=0.9, color="k" if not label else color,
                 label=f"spectral fixed point {label}".rstrip())
     ax.set_xlabel("x (mm)")
