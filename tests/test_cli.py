@@ -96,7 +96,7 @@ def test_modes_unstable_case_reports_growing_extended_modes(capsys):
 
 
 def test_modes_out_writes_eigenvalues_shapes_units_and_config(capsys, tmp_path):
-    out = tmp_path / "modes.h5"
+    out = tmp_path / "not" / "yet" / "modes.h5"      # --out makes missing folders
     status, _, text, err = run(capsys, "modes", QUICK, "--set", "model.N=30", "--vectors",
                                "--out", out)
     assert status == 0 and "stable" in text and str(out) in err

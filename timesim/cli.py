@@ -17,6 +17,7 @@ import json
 import math
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -587,6 +588,8 @@ def main(argv=None) -> int:
     if args.command == "spectrum" and not 0 < args.tol < 1:
         parser.error(f"--tol {args.tol}: must be in (0, 1)")
     try:
+        if getattr(args, "out", None):     # --out a/b/F.h5 makes a/b/ as needed
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         summary, human, status = args.func(args)
     except CommandError as e:
         print(f"timesim: error: {e}", file=sys.stderr)
