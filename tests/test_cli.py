@@ -287,3 +287,19 @@ def test_quickstart_is_the_small_default_job():
     assert cfg.model.N == 200 and cfg.kernel.type == "zero_derivative"
     assert (cfg.kernel.alpha1, cfg.kernel.alpha2) == (1.0, 2.0)
     assert cfg.activity.type == "cancel" and cfg.activity.f == 0.99
+
+
+def test_ci_runs_the_readme_first_commands_on_a_small_time_domain_job():
+    """.ci/run executes the README's first two commands as written (install + the small
+    default job; the test command), and that job is a short, small time-domain run."""
+    block = (ROOT / "README.md").read_text().split("```bash\n", 1)[1].split("```", 1)[0]
+    install_job, tests = block.strip().splitlines()
+    install, job = install_job.split(" && ")
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    for command in (install, job, tests):
+        assert any(line.strip() == command or line.strip().startswith(command + " ")
+                   for line in ci), command
+    argv = job.split()
+    assert argv[:2] == ["timesim", "run"]
+    cfg = load_config(ROOT / argv[2])
+    assert cfg.model.N <= 200 and cfg.simulation.duration <= 2.0

@@ -531,7 +531,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(
         prog="timesim", description="Active 1D cochlea model: eigenmodes, noise spectra, "
-        "spectral self-tuning and tone responses.")
+        "spectral self-tuning, tone responses, and time-domain runs with ear-canal noise "
+        "and online adaptation of C(x).")
     parser.add_argument("--version", action="version", version=f"timesim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
