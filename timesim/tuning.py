@@ -102,8 +102,6 @@ def passive_mean_square(model: Model, spectrum: NoiseSpectrum, tol: float = 1e-4
                               tol=tol).value
 
 
-
-
 def _evaluate(model: Model, spectrum, tol, previous):
     """(poles, MeanSquare) of a candidate iterate, or None if it is unstable."""
     from .eigen import stability_fast
