@@ -176,6 +176,30 @@ def test_extending_with_until_equals_a_longer_run(tmp_path):
     assert np.array_equal(a, one.series["batch_mean_square"])
 
 
+def test_a_run_from_a_profile_file_resumes_without_that_file(tmp_path, monkeypatch):
+    """[activity] path (relative to the working directory): resume and info take the
+    run file's C0 instead, so moving the profile file or resuming from another folder
+    still ends bit-identical to one uninterrupted run."""
+    (tmp_path / "a").mkdir()
+    monkeypatch.chdir(tmp_path / "a")
+    C = design(load_config(text=f'[model]\nN = 12\n{STABLE}')).C
+    with h5py.File("prof.h5", "w") as f:
+        f["C"] = C
+    base = (f'[model]\nN = 12\n{STABLE.split("[activity]")[0]}[activity]\ntype = "profile"\n'
+            'path = "prof.h5"\n[simulation]\nensemble = 2\nseed = 4\n[noise]\ncolor = "pink"\n'
+            '[adaptation]\nenabled = true\ntau_a = 1.0\n[output]\nbatch = 0.004\n'
+            'record_every = 0.002\n')
+    run(load_config(text=base.replace("seed = 4\n", "seed = 4\nduration = 0.02\n")),
+        tmp_path / "r.h5", progress=False)
+    one = run(load_config(text=base.replace("seed = 4\n", "seed = 4\nduration = 0.05\n")),
+              None, progress=False)
+    monkeypatch.chdir(tmp_path)                       # prof.h5 is not in this folder
+    ext = resume(tmp_path / "r.h5", until=0.05, progress=False)
+    assert np.array_equal(ext.state.X, one.state.X) and np.array_equal(ext.C, one.C)
+    assert np.array_equal(ext.mean_square, one.mean_square)
+    assert np.isfinite(info(tmp_path / "r.h5")["averaging_number"]).all()
+
+
 def test_schedule_errors_are_named(tmp_path):
     with pytest.raises(ValueError, match=r"OutputSpec\.record_every = 1e-06 s: shorter than"):
         run(load_config(text=f'[model]\nN = 12\n{STABLE}[output]\nrecord_every = 1e-6\n'),

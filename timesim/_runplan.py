@@ -18,6 +18,19 @@ def _steps(value_s: float, dt: float, what: str, minimum: int = 1) -> int:
     return n
 
 
+def stored_config(config: Config, stored: dict) -> Config:
+    """``config`` of a run file, self-contained: an activity profile read from an HDF5
+    file (``[activity] path``, relative to the working directory) is replaced by the run
+    file's C0, so that resume and info need neither that file nor the same directory.
+    (C0 is the designed C of that profile, which designs to itself: bit-identical.)"""
+    from dataclasses import replace
+
+    if config.activity.path is None or "C0" not in stored:
+        return config
+    C0 = tuple(float(v) for v in np.asarray(stored["C0"]))
+    return replace(config, activity=replace(config.activity, path=None, profile=C0))
+
+
 def stepper_threads(sim) -> int:
     """Threads requested from the stepper by ``[simulation] threads`` (0: all numba threads,
     i.e. NUMBA_NUM_THREADS, default the core count); run_segment further caps it at the
@@ -37,7 +50,7 @@ class _Run:
         from .model import design
         from .stepper import design_stepper
 
-        self.cfg = config
+        self.cfg = config = stored_config(config, stored or {})
         sim, outp = config.simulation, config.output
         self.model = model = design(config)
         self.dt = dt = sim.dt

@@ -261,6 +261,7 @@ def _averaging(data, burn_in: float) -> dict:
     """The averaging number (:func:`timesim.adaptation.averaging_number`) of an adaptive
     run at its time-averaged C: the mean of the C records after ``burn_in`` (model s)
     over time and members, or the current C while there are none."""
+    from ._runplan import stored_config
     from .adaptation import averaging_number, design_adaptation
     from .config import load_config
     from .model import design
@@ -270,7 +271,7 @@ def _averaging(data, burn_in: float) -> dict:
     C_rec = np.asarray(se["C"])
     C_avg = C_rec[late].mean(axis=(0, 2)) if late.any() else \
         np.asarray(data["checkpoint"]["C"]).mean(axis=1)
-    model = design(load_config(text=data["config"]))
+    model = design(stored_config(load_config(text=data["config"]), st))
     ad = design_adaptation(model, h0=st["h0"], C_100=st["C_100"])
     return {"averaging_number": averaging_number(model.with_activity(C_avg), ad),
             "averaging_C_records": int(late.sum())}
