@@ -86,18 +86,48 @@ def test_self_tuning_reaches_target_checked_by_lyapunov():
 
 
 def test_no_progress_stops_with_the_best_iterate(monkeypatch):
-    # a tol far below the quadrature's accuracy (1e-4) cannot be met: the end game
-    # must stop by itself, return its best iterate and name the worst points
+    # tol 1e-12 is not met in 80 iterations: the end game stalls, takes its 4 steps of
+    # the plain rule, stops by itself, returns its best iterate and names the worst points
     import timesim.tuning as tuning
     monkeypatch.setattr(tuning, "NO_PROGRESS", 3)
     m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',
-                   extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n")
+                   extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n"
+                         "relax_iter = 4\n")
     r = self_tune(m)
     assert not r.converged and r.status.startswith("stalled: no progress"), r.status
-    assert r.worst.startswith("x = ") and r.iterations < 80
+    assert "then 4 relaxation steps" in r.status and r.relaxation_steps == 4
+    assert r.worst.startswith("x = ") and r.iterations < 80 + 4
     assert r.residual == r.residual_history.min() < 1e-3
     ms = tuning.mean_square_height(r.model, noise_spectrum(m.config.noise)).value
     assert np.isclose(np.max(np.abs(1 - ms / r.h0 ** 2)), r.residual, rtol=1e-6)
+
+
+def test_a_relaxation_step_is_the_scaled_rule_and_halves_until_stable():
+    """The stall fallback's step is C + D C_100 (1 - <h^2>/h0^2) with the passive C_100
+    (the online rule's scale), C = 0 kept in the inactive band; a step that would make
+    the model unstable is retried with D halved, and the result is stable."""
+    from timesim.adaptation import cancelling_scale
+    from timesim.params import TuningSpec
+    from timesim.tuning import _evaluate, _Relaxation
+
+    m = make_model(N=40, kernel="zero_derivative",
+                   activity='type = "cancel"\nf = 0.5\ninactive = [0.45, 0.55]')
+    sp = noise_spectrum(m.config.noise)
+    active = m.C != 0
+    assert (~active).sum() >= 2
+    poles, _ = _evaluate(m, sp, 1e-4, None)
+    ratio = np.linspace(0.5, 1.5, m.x.size)
+    relax = _Relaxation(TuningSpec(relax_step=0.1, relax_iter=5))
+    trial, (p1, _) = relax.step(m, ratio, active, sp, 1e-4, poles)
+    want = np.where(active, m.C + 0.1 * cancelling_scale(m) * (1 - ratio), 0.0)
+    assert np.array_equal(trial.C, want) and relax.D == 0.1 and relax.left == 4
+    assert np.all(p1.real < 0)
+    # a miss of +2 everywhere at D = 1 asks for C = C_50 + 2 C_100: growing modes (max
+    # growth ~ +6 1/s); at D = 1/2, C = C_50 + C_100 is stable
+    big = _Relaxation(TuningSpec(relax_step=1.0, relax_iter=5))
+    trial, (p2, _) = big.step(m, np.full(m.x.size, -1.0), active, sp, 1e-4, poles)
+    assert big.D == 0.5 and big.done == 1 and np.all(p2.real < 0)
+    assert np.array_equal(trial.C, np.where(active, m.C + 0.5 * cancelling_scale(m) * 2.0, 0))
 
 
 def test_unreachable_target_is_reported():

@@ -362,6 +362,7 @@ def compute_tune(cfg, *, progress=None) -> Outcome:
         "N": model.N,
         "iterations": r.iterations,
         "newton_steps": r.newton_steps,
+        "relaxation_steps": r.relaxation_steps,
         "residual": r.residual,
         "converged": r.converged,
         "status": r.status,
@@ -379,7 +380,8 @@ def compute_tune(cfg, *, progress=None) -> Outcome:
         "residual_history": r.residual_history,
     }
     human = _kv([("N", model.N), ("status", r.status),
-                 ("iterations", f"{r.iterations} ({r.newton_steps} Newton-Krylov)"),
+                 ("iterations", f"{r.iterations} ({r.newton_steps} Newton-Krylov, "
+                  f"{r.relaxation_steps} relaxation)"),
                  ("residual", f"{r.residual:.3e} (tol {cfg.tuning.tol:g}; "
                   "max |1 - <h^2>/h0^2| over active points)"),
                  ("worst points", r.worst),

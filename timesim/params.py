@@ -349,8 +349,10 @@ class TuningSpec:
     target: float = 10.0      # h0 / passive RMS height
     step: float = 0.5         # 1, damping of the Newton step on the net friction (tuning.py)
     tol: float = 1e-3         # max |1 - <h^2>/h0^2| at convergence
-    max_iter: int = 200
+    max_iter: int = 200       # Newton and fixed-point iterations (relaxation steps apart)
     profile: tuple[float, ...] | None = None  # explicit h0 per BM point (m), overrides target
+    relax_step: float = 0.02  # 1, D of the plain rule C += D C_100 (1 - <h^2>/h0^2) on a stall
+    relax_iter: int = 500     # at most this many plain-rule steps in all (0: stop at a stall)
 
     def __post_init__(self):
         c = "TuningSpec"
@@ -360,6 +362,8 @@ class TuningSpec:
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) \
                 or self.max_iter < 1:
             _fail(c, "max_iter", self.max_iter, "must be an integer >= 1")
+        _in_range(c, "relax_step", self.relax_step, 1e-6, 1.0)
+        _integer(c, "relax_iter", self.relax_iter, 0, 10 ** 6)
         if self.profile is not None:
             object.__setattr__(self, "profile", tuple(float(v) for v in self.profile))
             for j, v in enumerate(self.profile):

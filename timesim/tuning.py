@@ -42,15 +42,22 @@ next Newton step gets a Levenberg shift (``MU_MIN``, x4 per failure, halved per
 success). The inexact solve also regularises: rough components that the
 smoothing Jacobian barely sees are left alone.
 
+At a stall (below) the iteration falls back to the plain rule itself,
+C <- C + D C_100 (1 - <h^2>/h0^2) with the passive C_100 and D = ``relax_step``
+(:class:`_Relaxation`), from the best iterate, until the residual falls 2% below
+that best; then the steps above resume. ``relax_iter`` caps these steps in all.
+
 A stability guard rejects an update that makes any oscillating mode grow
 (extended modes from the fast eigen path, every localized one from the pole
 search of the quadrature); the eigenvalues of each iterate start the pole
 search of the next. Points in the inactive band keep C = 0 and are left out of
 the residual. A point whose effective friction reaches ``V_MIN`` below its
 target stops the iteration as "stalled: target unreachable"; an end game whose
-residual has not fallen 2% below its best in ``NO_PROGRESS`` iterations stops as
-"stalled: no progress". Every result is the best iterate seen, with its worst
-points.
+residual has not fallen 2% below its best in ``NO_PROGRESS`` iterations, or a far
+phase with no stable update, is a stall: it is handed to the plain rule, and ends
+the iteration ("stalled: no progress" or "stalled: every update ... unstable", with
+the relaxation's outcome appended) once ``relax_iter`` is spent. Every result is
+the best iterate seen, with its worst points.
 
 Measured floor at N = 1000 (zero-derivative kernel (1, 2), white noise): the two
 most basal points share one resonance peak (their rows of the Jacobian agree to
@@ -93,6 +100,7 @@ class TuningResult:
     status: str                  # "converged" | "max_iter" | "stalled: ..."
     max_growth_rate: float       # 1/s, over the final oscillating modes
     newton_steps: int            # iterations that were Newton-Krylov steps
+    relaxation_steps: int        # iterations that were steps of the plain rule (_Relaxation)
     worst: str                   # the worst points: "x = .. mm (1 - <h^2>/h0^2 = ..), .."
 
 
@@ -199,6 +207,7 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
     history, status, it, n_newton = [], "max_iter", 0, 0
     steps, last_g, eta, mu = np.full(model.x.size, spec.step), None, 0.3, 0.0
     best, gained = None, 0
+    relax = _Relaxation(spec)
     while True:
         ratio = np.where(active, ms.value / h0 ** 2, 1.0)
         residual = float(np.max(np.abs(1 - ratio[active])))
@@ -212,63 +221,131 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
         if residual <= spec.tol:
             status = "converged"
             break
-        if it == spec.max_iter:
+        if relax.goal is not None and residual < relax.goal:
+            relax.goal, gained = None, it        # past the stall: back to the steps below
+        if it - relax.done == spec.max_iter:
             break
-        if best[0] < NEWTON_BELOW and it - gained >= NO_PROGRESS:
-            status = (f"stalled: no progress: the residual has not fallen below "
-                      f"{1 - NO_PROGRESS_GAIN:g} x {best[0]:.3g} in {NO_PROGRESS} iterations")
-            break
-        u = resonance_net_friction(model)
-        # effective friction v = u + offset, kept >= V_MIN
-        offset = np.maximum(_friction_offset(u, ms.value / passive), V_MIN - u)
-        stuck = active & (u + offset <= V_MIN * (1 + 1e-9)) & (ratio < 1 - spec.tol)
-        if stuck.any():
-            status = (f"stalled: target unreachable at {stuck.sum()} point(s) (first x = "
-                      f"{model.x[stuck][0]:.4g} m): the effective net friction is ~0 there "
-                      f"and <h^2>/h0^2 is only {ratio[stuck].min():.3g}; the fluid coupling "
-                      "damps these modes (typical of coarse grids)")
-            break
-        it += 1
-        found = None
-        if residual < NEWTON_BELOW:
-            found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu,
-                                offset)
-            if found is not None:
-                n_newton += 1
-                model, (poles, ms) = found
-                new = float(np.max(np.abs(1 - ms.value[active] / h0[active] ** 2)))
-                eta = float(np.clip(0.9 * (new / residual) ** 2, 0.05, 0.3))
-                mu = mu / 2 if mu > MU_MIN else 0.0
-                continue
-            mu = max(4 * mu, MU_MIN)
-        g = np.log(ratio)
-        if last_g is not None:  # damp points whose residual grew (slow local divergence)
-            grew = (np.abs(g) > 1.02 * np.abs(last_g)) & (np.sign(g) == np.sign(last_g))
-            steps = np.where(grew, 0.7 * steps, np.minimum(steps / 0.9, spec.step))
-            steps = np.maximum(steps, spec.step / 64)
-        last_g = g
-        scale = 1.0
-        while found is None and scale >= 1e-3:
-            # at most a factor 10 per iteration; u > 1 (C adding friction) is allowed,
-            # since near the apex the neighbours' activity alone can exceed the target
-            v_new = (u + offset) * np.clip(np.exp(scale * steps * g), 0.1, 10.0)
-            u_new = np.minimum(v_new - offset, U_MAX)
-            try:
-                C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
-                trial = model.with_activity(np.where(active, C, 0.0))
-                found = _evaluate(trial, spectrum, quad_tol, poles)
-            except (ValueError, RuntimeError):
-                found = None
-            scale /= 2
+        found, why, counted = None, None, False
+        if relax.goal is None and best[0] < NEWTON_BELOW and it - gained >= NO_PROGRESS:
+            why = (f"stalled: no progress: the residual has not fallen below "
+                   f"{1 - NO_PROGRESS_GAIN:g} x {best[0]:.3g} in {NO_PROGRESS} iterations")
+        elif relax.goal is None:
+            u = resonance_net_friction(model)
+            # effective friction v = u + offset, kept >= V_MIN
+            offset = np.maximum(_friction_offset(u, ms.value / passive), V_MIN - u)
+            stuck = active & (u + offset <= V_MIN * (1 + 1e-9)) & (ratio < 1 - spec.tol)
+            if stuck.any():
+                status = (f"stalled: target unreachable at {stuck.sum()} point(s) (first x = "
+                          f"{model.x[stuck][0]:.4g} m): the effective net friction is ~0 "
+                          f"there and <h^2>/h0^2 is only {ratio[stuck].min():.3g}; the fluid "
+                          "coupling damps these modes (typical of coarse grids)")
+                break
+            it, counted = it + 1, True
+            if residual < NEWTON_BELOW:
+                found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta,
+                                    mu, offset)
+                if found is not None:
+                    n_newton += 1
+                    model, (poles, ms) = found
+                    new = float(np.max(np.abs(1 - ms.value[active] / h0[active] ** 2)))
+                    eta = float(np.clip(0.9 * (new / residual) ** 2, 0.05, 0.3))
+                    mu = mu / 2 if mu > MU_MIN else 0.0
+                    continue
+                mu = max(4 * mu, MU_MIN)
+            g = np.log(ratio)
+            if last_g is not None:  # damp points whose residual grew (slow local divergence)
+                grew = (np.abs(g) > 1.02 * np.abs(last_g)) & (np.sign(g) == np.sign(last_g))
+                steps = np.where(grew, 0.7 * steps, np.minimum(steps / 0.9, spec.step))
+                steps = np.maximum(steps, spec.step / 64)
+            last_g = g
+            found = _fixed_point_step(model, spectrum, quad_tol, poles, active, u, offset,
+                                      steps * g)
+            if found is None:
+                why = (f"stalled: every update toward the target at iteration {it} makes "
+                       "the model unstable (an oscillating mode grows)")
         if found is None:
-            status = (f"stalled: every update toward the target at iteration {it} makes "
-                      "the model unstable (an oscillating mode grows)")
-            break
-        model, (poles, ms) = trial, found
+            if relax.goal is None:
+                if relax.left == 0:
+                    status = why + relax.note()
+                    break
+                relax.start((1 - NO_PROGRESS_GAIN) * best[0], why)
+                _, model, poles, ms = best        # relax from the best iterate
+                ratio = np.where(active, ms.value / h0 ** 2, 1.0)
+            if relax.left == 0:
+                status = relax.why + relax.note()
+                break
+            found = relax.step(model, ratio, active, spectrum, quad_tol, poles)
+            it += 0 if counted else 1
+            if found is None:
+                status = ("stalled: every relaxation step makes the model unstable"
+                          + relax.note())
+                break
+        model, (poles, ms) = found
     residual, model, poles, ms = best
     return TuningResult(model, h0, ms.value, residual, np.array(history), it,
                         status == "converged", status, float(poles.real.max()), n_newton,
-                        _worst_points(model, ms.value / h0 ** 2, active))
+                        relax.done, _worst_points(model, ms.value / h0 ** 2, active))
+
+
+def _fixed_point_step(model, spectrum, quad_tol, poles, active, u, offset, dz):
+    """(model, (poles, MeanSquare)) after the far-phase step v <- v exp(dz) (at most a
+    factor 10, u <= U_MAX), halved until the model is stable, or None."""
+    scale = 1.0
+    while scale >= 1e-3:
+        # at most a factor 10 per iteration; u > 1 (C adding friction) is allowed,
+        # since near the apex the neighbours' activity alone can exceed the target
+        v_new = (u + offset) * np.clip(np.exp(scale * dz), 0.1, 10.0)
+        u_new = np.minimum(v_new - offset, U_MAX)
+        try:
+            C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
+            trial = model.with_activity(np.where(active, C, 0.0))
+            found = _evaluate(trial, spectrum, quad_tol, poles)
+        except (ValueError, RuntimeError):
+            found = None
+        if found is not None:
+            return trial, found
+        scale /= 2
+    return None
+
+
+class _Relaxation:
+    """The plain rule of MODEL.md, C <- C + D C_100 (1 - <h^2>/h0^2) (scaled by the
+    passive C_100, as the online rule), taken from the best iterate when the steps
+    above stall, until the residual falls below ``goal``. It follows the adaptation's
+    own dynamics, whose miss may grow for a while: so it can cross a fold of the local
+    map that steps along the local derivative cannot (blue noise 5x, module notes).
+    D halves whenever a step would make the model unstable."""
+
+    def __init__(self, spec):
+        self.D, self.D_min, self.left = spec.relax_step, spec.relax_step / 1024, \
+            spec.relax_iter
+        self.done, self.goal, self.last_goal, self.why, self.C_100 = 0, None, None, None, None
+
+    def start(self, goal: float, why: str):
+        self.goal, self.last_goal, self.why = goal, goal, why
+
+    def step(self, model, ratio, active, spectrum, quad_tol, poles):
+        """(model, (poles, MeanSquare)) one stable step later, or None."""
+        if self.C_100 is None:
+            self.C_100 = _activity_at(model, np.zeros(model.x.size))
+        while self.D >= self.D_min:
+            C = np.where(active, model.C + self.D * self.C_100 * (1 - ratio), 0.0)
+            try:
+                trial = model.with_activity(C)
+                found = _evaluate(trial, spectrum, quad_tol, poles)
+            except (ValueError, RuntimeError):
+                found = None
+            if found is not None:
+                self.left, self.done = self.left - 1, self.done + 1
+                return trial, found
+            self.D /= 2
+        return None
+
+    def note(self) -> str:
+        if not self.done:
+            return ""
+        return (f"; then {self.done} relaxation steps (C += D C_100 (1 - <h^2>/h0^2), "
+                f"D = {self.D:g}) did not get below {self.last_goal:.3g}")
 
 
 def _worst_points(model, ratio, active, k=3):

@@ -183,7 +183,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
                            tuning={"target": c.get("target", config.tuning.target)})
             for c in cases]
     keys = ("before", "after", "history", "C", "h0", "rms", "u", "xi_x0", "status", "worst",
-            "converged", "iterations", "residual", "growth", "complete")
+            "converged", "iterations", "relaxation", "residual", "growth", "complete")
     out = {k: [] for k in keys}
     x = None
     u_axis = np.linspace(0, 1.5, n_w + 1)[1:]
@@ -191,7 +191,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
         m = design(cfg)
         x = m.x
         before, _ = resonance_poles(m)
-        n_iter = cfg.tuning.max_iter
+        n_iter = cfg.tuning.max_iter + cfg.tuning.relax_iter
         r = self_tune(m, progress=lambda it, res: progress(i * n_iter + it, len(cfgs) * n_iter))
         after, ok = resonance_poles(r.model)
         n0 = int(np.abs(m.x - 1e-3 * x0_mm).argmin())
@@ -201,7 +201,8 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
                          ("xi_x0", r.model.net_friction(u_axis * r.model.w_res[n0])[:, n0]),
                          ("status", r.status), ("worst", r.worst),
                          ("converged", r.converged),
-                         ("iterations", r.iterations), ("residual", r.residual),
+                         ("iterations", r.iterations),
+                         ("relaxation", r.relaxation_steps), ("residual", r.residual),
                          ("growth", r.max_growth_rate), ("complete", ok)):
             out[key].append(val)
     labels = [f"{c['color']} noise, {cfg.tuning.target:g}x passive RMS"
@@ -217,6 +218,8 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
                              "iteration, starting with the initial one (NaN-padded)"),
         "converged": (np.array(out["converged"]), "", "residual <= tuning.tol"),
         "iterations": (np.array(out["iterations"]), "1", "iterations done"),
+        "relaxation_steps": (np.array(out["relaxation"]), "1", "of which steps of the plain "
+                             "rule after a stall (timesim.tuning._Relaxation)"),
         "residual": (np.array(out["residual"]), "1", "residual of the returned (best) iterate"),
         "C": (np.array(out["C"]), "1", "final C(x) per case"),
         "h0": (np.array(out["h0"]), "m", "target RMS height per case"),
@@ -230,7 +233,8 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
     }
     summary = {"labels": labels, "status": out["status"], "worst_points": out["worst"],
                "converged": out["converged"],
-               "iterations": out["iterations"], "residual": out["residual"],
+               "iterations": out["iterations"], "relaxation_steps": out["relaxation"],
+               "residual": out["residual"],
                "max_growth_rate": out["growth"], "poles_complete": out["complete"]}
     attrs = {"labels": json.dumps(labels), "status": json.dumps(out["status"]),
              "n_converged": int(sum(out["converged"]))}
