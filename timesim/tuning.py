@@ -73,6 +73,8 @@ the target is met only on a steep branch near u = 0.066, beyond a fold, where Ne
 steps from the stall cannot go (README, Exp. 6). The local derivative does not show
 this: d log<h^2>/du there (-0.19, exact JVPs) is 0.13 of an isolated resonance's
 -1/u, no weaker than at ordinary points of the coupled model (0.05-0.1, above).
+The plain rule does cross it (the point's miss grows on the way, then its u reaches
+the root at ~0.076): the reason for the stall fallback above.
 """
 from __future__ import annotations
 
