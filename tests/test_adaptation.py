@@ -247,7 +247,7 @@ def test_averaging_number_of_the_derivative_kernel_is_analytic(scaled):
     assert np.allclose(got[ad.active], xi * (1 - f) ** 2 * tau_a, rtol=1e-9)
 
 
-def test_info_reports_the_averaging_number_of_a_run(tmp_path):
+def test_info_reports_the_averaging_number_of_a_run(tmp_path, monkeypatch):
     """timesim info of an adaptive run: the averaging number at the mean recorded C after
     the burn-in. tau_a = 1e6 s keeps C at C_100f (derivative kernel, u = 1 - f) to
     ~1e-8 relative over the run, so it is xi u^2 tau_a; NaN in the inactive band."""
@@ -269,6 +269,15 @@ def test_info_reports_the_averaging_number_of_a_run(tmp_path):
     human = cmd_info(argparse.Namespace(file=str(tmp_path / "r.h5"), json=False))[1]
     assert f"median {xi * (1 - f) ** 2 * tau_a:.3g}" in human and \
         f"< 1 at 0 of {(~band).sum()} points" in human
+    # a mean C that cannot be designed (e.g. no resonance left) is reported, info goes on
+    from timesim.model import Model
+
+    def refuse(self, C):
+        raise ValueError("no resonance (Re Z = 0) found")
+    monkeypatch.setattr(Model, "with_activity", refuse)
+    d = info(tmp_path / "r.h5")
+    assert "averaging_number" not in d and "no resonance" in d["averaging_number_error"]
+    assert d["status"] == "completed"
 
 
 def test_averaging_number_scales_with_the_rule_rate():

@@ -273,7 +273,11 @@ def _averaging(data, burn_in: float) -> dict:
         np.asarray(data["checkpoint"]["C"]).mean(axis=1)
     model = design(stored_config(load_config(text=data["config"]), st))
     ad = design_adaptation(model, h0=st["h0"], C_100=st["C_100"])
-    return {"averaging_number": averaging_number(model.with_activity(C_avg), ad),
+    try:
+        at_avg = model.with_activity(C_avg)
+    except ValueError as e:      # e.g. no resonance left at some point: report, go on
+        return {"averaging_number_error": str(e)}
+    return {"averaging_number": averaging_number(at_avg, ad),
             "averaging_C_records": int(late.sum())}
 
 
@@ -360,6 +364,8 @@ def cmd_info(args):
         xs = d["x_at_clamp_m"] * 1e3
         lines.append(("C at its clamp", f"{d['n_at_clamp']} point-member(s), x = "
                       f"{xs.min():.4g} .. {xs.max():.4g} mm (adaptation.clamp binds)"))
+    if "averaging_number_error" in d:
+        lines.append(("averaging number", f"not available: {d['averaging_number_error']}"))
     if "averaging_number" in d:
         A = d["averaging_number"]
         ok_a = np.isfinite(A)
