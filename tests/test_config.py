@@ -29,6 +29,8 @@ BAD = [
     ('[noise]\nlevel = 0.0', r"NoiseSpec\.level = 0\.0: must be > 0"),
     ('[stiffness]\nnoise = -0.1', r"StiffnessSpec\.noise = -0\.1"),
     ('[tuning]\nmax_iter = 0', r"TuningSpec\.max_iter = 0"),
+    ('[tuning]\nrelax_step = 0', r"TuningSpec\.relax_step = 0: must be in \[1e-06, 1\.0\]"),
+    ('[tuning]\nrelax_iter = -1', r"TuningSpec\.relax_iter = -1: must be an integer >= 0"),
     ('[simulashun]\ndt = 1', r"unknown config section \[simulashun\]"),
     ('[input]\ntype = "sweep"', r"InputSpec\.type = 'sweep': must be one of"),
     ('[input]\nfreq_hz = -1.0', r"InputSpec\.freq_hz = -1\.0: must be > 0"),
