@@ -299,8 +299,7 @@ def _fixed_point_step(model, spectrum, quad_tol, poles, active, u, offset, dz):
         v_new = (u + offset) * np.clip(np.exp(scale * dz), 0.1, 10.0)
         u_new = np.minimum(v_new - offset, U_MAX)
         try:
-            C, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 1 - u_new)
-            trial = model.with_activity(np.where(active, C, 0.0))
+            trial = model.with_activity(np.where(active, _activity_at(model, u_new), 0.0))
             found = _evaluate(trial, spectrum, quad_tol, poles)
         except (ValueError, RuntimeError):
             found = None
