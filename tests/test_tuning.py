@@ -86,10 +86,14 @@ def test_self_tuning_reaches_target_checked_by_lyapunov():
 
 
 def test_no_progress_stops_with_the_best_iterate(monkeypatch):
-    # tol 1e-12 is not met in 80 iterations: the end game stalls, takes its 4 steps of
-    # the plain rule, stops by itself, returns its best iterate and names the worst points
+    # tol 1e-12 is not met in 80 iterations: the end game stalls; with the exact-Jacobian
+    # step made useless (dz = 0 decreases nothing) it takes its 4 steps of the plain
+    # rule, stops by itself, returns its best iterate and names the worst points
     import timesim.tuning as tuning
     monkeypatch.setattr(tuning, "NO_PROGRESS", 3)
+    block = tuning._block_newton_step
+    monkeypatch.setattr(tuning, "_block_newton_step", lambda *a: (
+        lambda v, dz, floor, n: (v, 0 * dz, floor, n))(*block(*a)))
     m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',
                    extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n"
                          "relax_iter = 4\n")
@@ -100,6 +104,64 @@ def test_no_progress_stops_with_the_best_iterate(monkeypatch):
     assert r.residual == r.residual_history.min() < 1e-3
     ms = tuning.mean_square_height(r.model, noise_spectrum(m.config.noise)).value
     assert np.isclose(np.max(np.abs(1 - ms / r.h0 ** 2)), r.residual, rtol=1e-6)
+
+
+def test_a_stall_takes_an_exact_jacobian_step_and_stops_at_its_floor(monkeypatch):
+    # the same stall, with the exact-Jacobian step: it ends at the floor its own linear
+    # model predicts, without spending the relaxation budget
+    import timesim.tuning as tuning
+    monkeypatch.setattr(tuning, "NO_PROGRESS", 3)
+    m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',
+                   extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n"
+                         "relax_iter = 4\n")
+    r = self_tune(m)
+    assert r.status.startswith("stalled: at the floor"), r.status
+    assert r.relaxation_steps == 0 and not r.converged and r.residual > 1e-12
+    ms = tuning.mean_square_height(r.model, noise_spectrum(m.config.noise)).value
+    assert np.isclose(np.max(np.abs(1 - ms / r.h0 ** 2)), r.residual, rtol=1e-6)
+
+
+def test_the_exact_jacobian_step_solves_the_finite_difference_block():
+    """The stall's exact-Jacobian step moves only the point that misses by more than
+    tol and its BLOCK_HALF_WIDTH neighbours, by the solution of the block system for the
+    Jacobian of F = log(<h^2>/h0^2) in z = log(u + s), here by central differences of
+    the full quadrature (tol 1e-10), clipped as every Newton step; the tolerance is
+    the first-order perturbation
+    bound kappa(J) |dJ| / |J| with dJ the change of the difference quotient from
+    step 1e-2 to 5e-3, times 10."""
+    import timesim.tuning as tuning
+    from timesim.freqdomain import mean_square_height
+
+    m = make_model(N=30, kernel="zero_derivative",
+                   activity='type = "cancel"\nf = 0.5')
+    sp = noise_spectrum(m.config.noise)
+    passive = tuning.passive_mean_square(m, sp, 1e-10)
+    ms = mean_square_height(m, sp, tol=1e-10)
+    h0 = np.sqrt(ms.value)
+    h0[5] *= 1.01                       # only point 5 misses (by 2 %)
+    active = np.ones(m.x.size, bool)
+    _, offset = tuning._offset(m, ms, passive)
+    v, dz, floor, n = tuning._block_newton_step(m, sp, ms, h0, active, offset, 1e-3)
+    cols = np.arange(5 + tuning.BLOCK_HALF_WIDTH + 1)
+    assert n == cols.size and np.all(dz[cols.size:] == 0) and dz[5] < 0
+
+    def F(z):
+        C = tuning._activity_at(m, np.exp(z) - offset)
+        return np.log(mean_square_height(m.with_activity(C), sp, tol=1e-10).value
+                      / h0 ** 2)[cols]
+
+    z = np.log(v)
+
+    def jacobian(eps):
+        return np.column_stack([(F(z + eps * e) - F(z - eps * e)) / (2 * eps)
+                                for e in np.eye(z.size)[cols]])
+
+    J, J2 = jacobian(1e-2), jacobian(5e-3)
+    want = tuning._clip_step(v, offset, cols, np.linalg.solve(J, -F(z)))
+    bound = 10 * np.linalg.cond(J) * np.linalg.norm(J - J2, 2) / np.linalg.norm(J, 2)
+    assert bound < 0.1
+    assert np.linalg.norm(dz[cols] - want) <= bound * np.linalg.norm(want)
+    assert floor < 1e-6                 # a full-rank block: the linear model meets F = 0
 
 
 def test_a_relaxation_step_is_the_scaled_rule_and_halves_until_stable():

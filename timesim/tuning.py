@@ -42,7 +42,17 @@ next Newton step gets a Levenberg shift (``MU_MIN``, x4 per failure, halved per
 success). The inexact solve also regularises: rough components that the
 smoothing Jacobian barely sees are left alone.
 
-At a stall (below) the iteration falls back to the plain rule itself,
+At a stall (below) the iteration first takes one Newton step from the best iterate
+with the EXACT Jacobian on the block of points that miss the target by more than
+``tol`` (each widened by ``BLOCK_HALF_WIDTH`` neighbours, at most ``BLOCK_MAX``
+columns, one Jacobian-vector product each), solved in least squares with singular
+values below ``BLOCK_RCOND`` x the largest dropped (:func:`_block_newton_step`):
+GMRES's few products leave the rough, point-to-point components of an apex fit
+alone, which this step does resolve. If the result meets the floor that its own
+linear model predicts (what is left in the dropped directions) and that floor
+exceeds ``tol``, the iteration stops: "stalled: at the floor". Otherwise, if the
+step is refused (unstable, or no decrease of ||F||_2) or gains nothing, the
+iteration falls back to the plain rule itself,
 C <- C + D C_100 (1 - <h^2>/h0^2) with the passive C_100 and D = ``relax_step``
 (:class:`_Relaxation`), from the best iterate, until the residual falls 2% below
 that best; then the steps above resume. ``relax_iter`` caps these steps in all.
@@ -74,7 +84,12 @@ steps from the stall cannot go (README, Exp. 6). The local derivative does not s
 this: d log<h^2>/du there (-0.19, exact JVPs) is 0.13 of an isolated resonance's
 -1/u, no weaker than at ordinary points of the coupled model (0.05-0.1, above).
 The plain rule does cross it (the point's miss grows on the way, then its u reaches
-the root at ~0.076): the reason for the stall fallback above.
+the root at ~0.076): the reason for the stall fallback above. Past the fold, Newton-Krylov
+stalled again at 4.0e-3 (apex points 34.7-35 mm zig-zag between branches, u = 0.05-1.0);
+one exact-Jacobian step on the 27 points around the 7 that missed (from that state,
+by script) left 3.5e-4 everywhere except the two most basal points, whose 2x2 block is
+nearly singular (singular values 2.6 and 0.0057 in C) and whose misses (+2.8e-3,
+-2.6e-3) are the floor described above: larger under blue noise than under white.
 """
 from __future__ import annotations
 
@@ -131,6 +146,9 @@ NEWTON_KRYLOV = 20    # at most this many Jacobian-vector products per Newton st
 NEWTON_BACKTRACK = 6  # step fractions tried: 1, 1/2, .., 1/32
 Z_STEP = 1.2         # a Newton step lowers log u by at most this (u by ~3.3x)
 Z_EPS = 1e-4          # log-u increment of the finite difference dC/dlog u
+BLOCK_HALF_WIDTH = 10  # exact-Jacobian step at a stall: each missing point +- this many
+BLOCK_MAX = 120       # columns at most (one Jacobian-vector product each)
+BLOCK_RCOND = 1e-2    # singular values below this x the largest are left alone
 MU_MIN = 0.05         # Levenberg shift after a failed Newton step (x4 per failure)
 NO_PROGRESS = 10      # stop when the residual (once below NEWTON_BELOW) has not
 NO_PROGRESS_GAIN = 0.02  # fallen by this fraction below its best in NO_PROGRESS iterations
@@ -155,21 +173,40 @@ def _friction_offset(u, R):
     return np.where(R >= 2.0, np.clip(np.nan_to_num(s), 0.0, 1.0), 0.0)
 
 
+def _z_frame(model, ms, h0, idx, offset):
+    """(v, Q, F) of the Newton variables z = log v, v = u + s (u the local net friction,
+    s the offset of :func:`_friction_offset`, frozen during a step): v on every point,
+    Q = dC/dz (a finite difference of C_100f, which is local) and F = log(<h^2>/h0^2)
+    on the points ``idx``."""
+    v = resonance_net_friction(model) + offset
+    Q = (_activity_at(model, v * np.exp(Z_EPS) - offset) - model.C)[idx] / Z_EPS
+    return v, Q, np.log(ms.value[idx] / h0[idx] ** 2)
+
+
+def _clip_step(v, offset, idx, dz):
+    """dz with log v falling by at most Z_STEP and u rising to at most U_MAX."""
+    top = np.log((U_MAX + offset[idx]) / np.maximum(v[idx], 1e-300))
+    return np.clip(dz, -Z_STEP, top)
+
+
+def _offset(model, ms, passive):
+    """(u, s): the local net friction at resonance and the offset of the effective
+    friction v = u + s (:func:`_friction_offset`), with v kept >= V_MIN."""
+    u = resonance_net_friction(model)
+    return u, np.maximum(_friction_offset(u, ms.value / passive), V_MIN - u)
+
+
 def _newton_step(model, spectrum, ms, h0, active, eta, mu, offset):
-    """Inexact Newton step dz in z = log(u + s) (u the local net friction, s the
-    offset of :func:`_friction_offset`, frozen during the step) for
-    F = log(<h^2>/h0^2) = 0 on the active points; in z the resonance law is linear
+    """(v, dz): inexact Newton step dz in z = log v on the active points for
+    F = log(<h^2>/h0^2) = 0 (:func:`_z_frame`); in z the resonance law is linear
     (F ~ -z), so the linear model holds over much larger steps than in C.
     GMRES on (J_C Q - mu I) dz = -F with exact products J_C v
-    (:func:`mean_square_jvp`) and Q = dC/dz per point (a finite difference of
-    C_100f, which is local). ``mu`` > 0 (Levenberg style) bends the step toward the
+    (:func:`mean_square_jvp`). ``mu`` > 0 (Levenberg style) bends the step toward the
     near-local one, dz ~ F / mu, where J barely sees a point."""
     from scipy.sparse.linalg import LinearOperator, gmres
 
     idx = np.flatnonzero(active)
-    v = resonance_net_friction(model) + offset
-    Q = (_activity_at(model, v * np.exp(Z_EPS) - offset) - model.C)[idx] / Z_EPS
-    F = np.log(ms.value[idx] / h0[idx] ** 2)
+    v, Q, F = _z_frame(model, ms, h0, idx, offset)
 
     def matvec(x):
         dC = np.zeros(model.x.size)
@@ -178,8 +215,35 @@ def _newton_step(model, spectrum, ms, h0, active, eta, mu, offset):
 
     op = LinearOperator((idx.size, idx.size), matvec=matvec, dtype=float)
     dz, _ = gmres(op, -F, rtol=eta, atol=0.0, restart=NEWTON_KRYLOV, maxiter=1)
-    top = np.log((U_MAX + offset[idx]) / np.maximum(v[idx], 1e-300))
-    return v, np.clip(dz, -Z_STEP, top)
+    return v, _clip_step(v, offset, idx, dz)
+
+
+def _block_newton_step(model, spectrum, ms, h0, active, offset, tol):
+    """(v, dz, floor, n): Newton step with the EXACT Jacobian (one product per column)
+    on the block of the n active points that miss the target by more than ``tol``,
+    widened by BLOCK_HALF_WIDTH neighbours each (the worst first, at most BLOCK_MAX);
+    the rest keep their z. dz is the least-squares solution of J_bb dz = -F_b with
+    singular values below BLOCK_RCOND x the largest dropped: directions that C
+    barely moves (two points sharing one resonance peak, module notes) are left
+    alone. ``floor`` is the max |1 - <h^2>/h0^2| on the block that the linear model
+    predicts after the step: what is left in those directions."""
+    idx = np.flatnonzero(active)
+    v, Q, F = _z_frame(model, ms, h0, idx, offset)
+    miss = np.abs(np.expm1(F))
+    cols = np.zeros(idx.size, bool)
+    for k in np.argsort(-miss)[:np.count_nonzero(miss > tol)]:
+        cols[max(k - BLOCK_HALF_WIDTH, 0):k + BLOCK_HALF_WIDTH + 1] = True
+        if cols.sum() >= BLOCK_MAX:
+            break
+    cols = np.flatnonzero(cols)
+    V = np.zeros((model.x.size, cols.size))
+    V[idx[cols], np.arange(cols.size)] = Q[cols]
+    J = mean_square_jvp(model, spectrum, ms, V)[idx[cols]] / ms.value[idx[cols], None]
+    d = np.linalg.lstsq(J, -F[cols], rcond=BLOCK_RCOND)[0]
+    dz = np.zeros(idx.size)
+    dz[cols] = d
+    floor = float(np.max(np.abs(np.expm1(F[cols] + J @ d))))
+    return v, _clip_step(v, offset, idx, dz), floor, cols.size
 
 
 def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: float = 1e-4,
@@ -210,6 +274,7 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
     steps, last_g, eta, mu = np.full(model.x.size, spec.step), None, 0.3, 0.0
     best, gained = None, 0
     relax = _Relaxation(spec)
+    block_from, floor = None, None    # the last exact-Jacobian step: from which best, floor
     while True:
         ratio = np.where(active, ms.value / h0 ** 2, 1.0)
         residual = float(np.max(np.abs(1 - ratio[active])))
@@ -223,18 +288,39 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
         if residual <= spec.tol:
             status = "converged"
             break
+        if floor is not None and floor[0] > spec.tol and residual <= \
+                (1 + NO_PROGRESS_GAIN) * floor[0]:
+            status = (f"stalled: at the floor: an exact-Jacobian Newton step on {floor[1]} "
+                      f"points around those missing the target left {residual:.3g}, as its "
+                      f"linear model predicts ({floor[0]:.3g}); the rest lies in directions "
+                      f"that C barely moves (singular values below {BLOCK_RCOND:g} x the "
+                      "largest, e.g. two points sharing one resonance peak)")
+            break
+        floor = None
         if relax.goal is not None and residual < relax.goal:
             relax.goal, gained = None, it        # past the stall: back to the steps below
         if it - relax.done == spec.max_iter:
             break
         found, why, counted = None, None, False
-        if relax.goal is None and best[0] < NEWTON_BELOW and it - gained >= NO_PROGRESS:
+        stalled = relax.goal is None and best[0] < NEWTON_BELOW and \
+            it - gained >= NO_PROGRESS
+        if stalled and block_from is not best:
+            block_from = best          # once per best iterate: an exact-Jacobian step
+            _, model, poles, ms = best
+            offset = _offset(model, ms, passive)[1]
+            v, dz, predicted, n_block = _block_newton_step(model, spectrum, ms, h0, active,
+                                                            offset, spec.tol)
+            found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, offset,
+                                v, dz)
+            if found is not None:
+                it, n_newton, floor = it + 1, n_newton + 1, (predicted, n_block)
+                model, (poles, ms) = found
+                continue
+        if stalled:
             why = (f"stalled: no progress: the residual has not fallen below "
                    f"{1 - NO_PROGRESS_GAIN:g} x {best[0]:.3g} in {NO_PROGRESS} iterations")
         elif relax.goal is None:
-            u = resonance_net_friction(model)
-            # effective friction v = u + offset, kept >= V_MIN
-            offset = np.maximum(_friction_offset(u, ms.value / passive), V_MIN - u)
+            u, offset = _offset(model, ms, passive)
             stuck = active & (u + offset <= V_MIN * (1 + 1e-9)) & (ratio < 1 - spec.tol)
             if stuck.any():
                 status = (f"stalled: target unreachable at {stuck.sum()} point(s) (first x = "
@@ -244,8 +330,9 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
                 break
             it, counted = it + 1, True
             if residual < NEWTON_BELOW:
-                found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta,
-                                    mu, offset)
+                found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, offset,
+                                    *_newton_step(model, spectrum, ms, h0, active, eta, mu,
+                                                  offset))
                 if found is not None:
                     n_newton += 1
                     model, (poles, ms) = found
@@ -356,11 +443,10 @@ def _worst_points(model, ratio, active, k=3):
     return ", ".join(f"x = {1e3 * model.x[n]:.3g} mm ({1 - ratio[n]:+.2e})" for n in worst)
 
 
-def _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, eta, mu, offset):
-    """(model, (poles, MeanSquare)) after a Newton step with backtracking (t = 1, 1/2,
-    .. 1/32) that is stable and lowers ||F||_2 (sufficient decrease), or None (the
-    caller then takes a fixed-point step)."""
-    v, dz = _newton_step(model, spectrum, ms, h0, active, eta, mu, offset)
+def _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, offset, v, dz):
+    """(model, (poles, MeanSquare)) after the Newton step dz in z = log v (on the active
+    points) with backtracking (t = 1, 1/2, .. 1/32) that is stable and lowers ||F||_2
+    (sufficient decrease), or None (the caller then takes a fixed-point step)."""
     norm = np.linalg.norm(np.log(ms.value[active] / h0[active] ** 2))
     t = 1.0
     for _ in range(NEWTON_BACKTRACK):
