@@ -86,39 +86,34 @@ def test_self_tuning_reaches_target_checked_by_lyapunov():
 
 
 def test_no_progress_stops_with_the_best_iterate(monkeypatch):
-    # tol 1e-12 is not met in 80 iterations: the end game stalls; with the exact-Jacobian
-    # step made useless (dz = 0 decreases nothing) it takes its 4 steps of the plain
-    # rule, stops by itself, returns its best iterate and names the worst points
+    # tol 1e-12 is not met in 80 iterations: the end game stalls. First with the
+    # exact-Jacobian step made useless (dz = 0 decreases nothing): it takes its 4 steps
+    # of the plain rule, stops by itself, returns its best iterate and names the worst
+    # points. Then as shipped: the stall takes the exact-Jacobian step (here, at the
+    # quadrature's noise level ~1e-10, it cannot do much better than GMRES did).
     import timesim.tuning as tuning
     monkeypatch.setattr(tuning, "NO_PROGRESS", 3)
-    block = tuning._block_newton_step
-    monkeypatch.setattr(tuning, "_block_newton_step", lambda *a: (
-        lambda v, dz, floor, n: (v, 0 * dz, floor, n))(*block(*a)))
     m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',
                    extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n"
                          "relax_iter = 4\n")
-    r = self_tune(m)
+    block = tuning._block_newton_step
+    with monkeypatch.context() as mp:
+        mp.setattr(tuning, "_block_newton_step", lambda *a: (
+            lambda v, dz, floor, n: (v, 0 * dz, floor, n))(*block(*a)))
+        r = self_tune(m)
     assert not r.converged and r.status.startswith("stalled: no progress"), r.status
     assert "then 4 relaxation steps" in r.status and r.relaxation_steps == 4
-    assert r.worst.startswith("x = ") and r.iterations < 80 + 4
+    assert r.worst.startswith("x = ") and r.iterations < 80 + 4 and np.isnan(r.floor)
     assert r.residual == r.residual_history.min() < 1e-3
     ms = tuning.mean_square_height(r.model, noise_spectrum(m.config.noise)).value
     assert np.isclose(np.max(np.abs(1 - ms / r.h0 ** 2)), r.residual, rtol=1e-6)
 
-
-def test_a_stall_takes_an_exact_jacobian_step_and_stops_at_its_floor(monkeypatch):
-    # the same stall, with the exact-Jacobian step: it ends at the floor its own linear
-    # model predicts, without spending the relaxation budget
-    import timesim.tuning as tuning
-    monkeypatch.setattr(tuning, "NO_PROGRESS", 3)
-    m = make_model(N=60, kernel="zero_derivative", activity='type = "none"',
-                   extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n"
-                         "relax_iter = 4\n")
-    r = self_tune(m)
-    assert r.status.startswith("stalled: at the floor"), r.status
-    assert r.relaxation_steps == 0 and not r.converged and r.residual > 1e-12
-    ms = tuning.mean_square_height(r.model, noise_spectrum(m.config.noise)).value
-    assert np.isclose(np.max(np.abs(1 - ms / r.h0 ** 2)), r.residual, rtol=1e-6)
+    b = self_tune(m)
+    assert not b.converged and b.status.startswith("stalled: no progress"), b.status
+    assert np.isfinite(b.floor) and b.residual < 1e-3
+    assert ("exact-Jacobian" in b.status) == (b.floor > 1e-12)
+    ms = tuning.mean_square_height(b.model, noise_spectrum(m.config.noise)).value
+    assert np.isclose(np.max(np.abs(1 - ms / b.h0 ** 2)), b.residual, rtol=1e-6)
 
 
 def test_the_exact_jacobian_step_solves_the_finite_difference_block():

@@ -364,6 +364,7 @@ def compute_tune(cfg, *, progress=None) -> Outcome:
         "newton_steps": r.newton_steps,
         "relaxation_steps": r.relaxation_steps,
         "residual": r.residual,
+        "floor": r.floor,
         "converged": r.converged,
         "status": r.status,
         "worst_points": r.worst,
@@ -385,6 +386,8 @@ def compute_tune(cfg, *, progress=None) -> Outcome:
                  ("residual", f"{r.residual:.3e} (tol {cfg.tuning.tol:g}; "
                   "max |1 - <h^2>/h0^2| over active points)"),
                  ("worst points", r.worst),
+                 ("floor", "no exact-Jacobian step" if np.isnan(r.floor) else
+                  f"{r.floor:.3e} (left by the last exact-Jacobian step's linear model)"),
                  ("max growth rate", f"{growth:.4g} 1/s"),
                  ("C min", f"{C[i_min]:.4g} at x = {x[i_min] * 1e3:.4g} mm"),
                  ("C max", f"{C[i_max]:.4g} at x = {x[i_max] * 1e3:.4g} mm")])

@@ -48,11 +48,12 @@ with the EXACT Jacobian on the block of points that miss the target by more than
 columns, one Jacobian-vector product each), solved in least squares with singular
 values below ``BLOCK_RCOND`` x the largest dropped (:func:`_block_newton_step`):
 GMRES's few products leave the rough, point-to-point components of an apex fit
-alone, which this step does resolve. If the result meets the floor that its own
-linear model predicts (what is left in the dropped directions) and that floor
-exceeds ``tol``, the iteration stops: "stalled: at the floor". Otherwise, if the
-step is refused (unstable, or no decrease of ||F||_2) or gains nothing, the
-iteration falls back to the plain rule itself,
+alone, which this step does resolve. What its linear model leaves (the miss in the
+dropped directions) is the result's ``floor``, named in a stall's status when above
+``tol``; it is not a reason to stop, since a fold (below) also shows as a dropped
+direction, and the plain rule can cross one. If the step is refused (unstable, or
+no decrease of ||F||_2) or gains nothing, the iteration falls back to the plain rule
+itself,
 C <- C + D C_100 (1 - <h^2>/h0^2) with the passive C_100 and D = ``relax_step``
 (:class:`_Relaxation`), from the best iterate, until the residual falls 2% below
 that best; then the steps above resume. ``relax_iter`` caps these steps in all.
@@ -119,6 +120,8 @@ class TuningResult:
     newton_steps: int            # iterations that were Newton-Krylov steps
     relaxation_steps: int        # iterations that were steps of the plain rule (_Relaxation)
     worst: str                   # the worst points: "x = .. mm (1 - <h^2>/h0^2 = ..), .."
+    floor: float                 # max |1 - <h^2>/h0^2| the last accepted exact-Jacobian
+    #                              step's linear model left on its block (NaN: none taken)
 
 
 def passive_mean_square(model: Model, spectrum: NoiseSpectrum, tol: float = 1e-4) -> np.ndarray:
@@ -274,7 +277,7 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
     steps, last_g, eta, mu = np.full(model.x.size, spec.step), None, 0.3, 0.0
     best, gained = None, 0
     relax = _Relaxation(spec)
-    block_from, floor = None, None    # the last exact-Jacobian step: from which best, floor
+    block_from, floor = None, np.nan  # the last exact-Jacobian step: from which best, floor
     while True:
         ratio = np.where(active, ms.value / h0 ** 2, 1.0)
         residual = float(np.max(np.abs(1 - ratio[active])))
@@ -288,15 +291,6 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
         if residual <= spec.tol:
             status = "converged"
             break
-        if floor is not None and floor[0] > spec.tol and residual <= \
-                (1 + NO_PROGRESS_GAIN) * floor[0]:
-            status = (f"stalled: at the floor: an exact-Jacobian Newton step on {floor[1]} "
-                      f"points around those missing the target left {residual:.3g}, as its "
-                      f"linear model predicts ({floor[0]:.3g}); the rest lies in directions "
-                      f"that C barely moves (singular values below {BLOCK_RCOND:g} x the "
-                      "largest, e.g. two points sharing one resonance peak)")
-            break
-        floor = None
         if relax.goal is not None and residual < relax.goal:
             relax.goal, gained = None, it        # past the stall: back to the steps below
         if it - relax.done == spec.max_iter:
@@ -308,12 +302,12 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
             block_from = best          # once per best iterate: an exact-Jacobian step
             _, model, poles, ms = best
             offset = _offset(model, ms, passive)[1]
-            v, dz, predicted, n_block = _block_newton_step(model, spectrum, ms, h0, active,
+            v, dz, predicted, _ = _block_newton_step(model, spectrum, ms, h0, active,
                                                             offset, spec.tol)
             found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, offset,
                                 v, dz)
             if found is not None:
-                it, n_newton, floor = it + 1, n_newton + 1, (predicted, n_block)
+                it, n_newton, floor = it + 1, n_newton + 1, predicted
                 model, (poles, ms) = found
                 continue
         if stalled:
@@ -371,9 +365,13 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
                 break
         model, (poles, ms) = found
     residual, model, poles, ms = best
+    if status != "converged" and floor > spec.tol:
+        status += (f"; the last exact-Jacobian step's linear model left {floor:.3g} in "
+                   f"directions that C barely moves (singular values below "
+                   f"{BLOCK_RCOND:g} x the largest, e.g. two points sharing one resonance)")
     return TuningResult(model, h0, ms.value, residual, np.array(history), it,
                         status == "converged", status, float(poles.real.max()), n_newton,
-                        relax.done, _worst_points(model, ms.value / h0 ** 2, active))
+                        relax.done, _worst_points(model, ms.value / h0 ** 2, active), floor)
 
 
 def _fixed_point_step(model, spectrum, quad_tol, poles, active, u, offset, dz):

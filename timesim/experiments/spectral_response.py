@@ -183,7 +183,8 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
                            tuning={"target": c.get("target", config.tuning.target)})
             for c in cases]
     keys = ("before", "after", "history", "C", "h0", "rms", "u", "xi_x0", "status", "worst",
-            "converged", "iterations", "relaxation", "residual", "growth", "complete")
+            "converged", "iterations", "relaxation", "residual", "floor", "growth",
+            "complete")
     out = {k: [] for k in keys}
     x = None
     u_axis = np.linspace(0, 1.5, n_w + 1)[1:]
@@ -203,6 +204,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
                          ("converged", r.converged),
                          ("iterations", r.iterations),
                          ("relaxation", r.relaxation_steps), ("residual", r.residual),
+                         ("floor", r.floor),
                          ("growth", r.max_growth_rate), ("complete", ok)):
             out[key].append(val)
     labels = [f"{c['color']} noise, {cfg.tuning.target:g}x passive RMS"
@@ -221,6 +223,8 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
         "relaxation_steps": (np.array(out["relaxation"]), "1", "of which steps of the plain "
                              "rule after a stall (timesim.tuning._Relaxation)"),
         "residual": (np.array(out["residual"]), "1", "residual of the returned (best) iterate"),
+        "floor": (np.array(out["floor"]), "1", "max |1 - <h^2>/h0^2| the last exact-Jacobian "
+                  "step's linear model left (NaN: none taken; timesim.tuning)"),
         "C": (np.array(out["C"]), "1", "final C(x) per case"),
         "h0": (np.array(out["h0"]), "m", "target RMS height per case"),
         "rms_height": (np.array(out["rms"]), "m", "achieved RMS height per case"),
@@ -234,7 +238,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
     summary = {"labels": labels, "status": out["status"], "worst_points": out["worst"],
                "converged": out["converged"],
                "iterations": out["iterations"], "relaxation_steps": out["relaxation"],
-               "residual": out["residual"],
+               "residual": out["residual"], "floor": out["floor"],
                "max_growth_rate": out["growth"], "poles_complete": out["complete"]}
     attrs = {"labels": json.dumps(labels), "status": json.dumps(out["status"]),
              "n_converged": int(sum(out["converged"]))}
