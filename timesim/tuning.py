@@ -91,6 +91,8 @@ one exact-Jacobian step on the 27 points around the 7 that missed (from that sta
 by script) left 3.5e-4 everywhere except the two most basal points, whose 2x2 block is
 nearly singular (singular values 2.6 and 0.0057 in C) and whose misses (+2.8e-3,
 -2.6e-3) are the floor described above: larger under blue noise than under white.
+Exp. 6 with both parts of the stall handling (2026-12-14): blue 5x ends at 2.75e-3,
++2.75e-3 and -2.68e-3 at that pair, every other point within 7.8e-5 (floor 2.78e-3).
 """
 from __future__ import annotations
 
