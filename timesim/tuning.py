@@ -305,7 +305,7 @@ def self_tune(model: Model, *, spectrum: NoiseSpectrum | None = None, quad_tol: 
             _, model, poles, ms = best
             offset = _offset(model, ms, passive)[1]
             v, dz, predicted, _ = _block_newton_step(model, spectrum, ms, h0, active,
-                                                            offset, spec.tol)
+                                                     offset, spec.tol)
             found = _try_newton(model, spectrum, quad_tol, poles, ms, h0, active, offset,
                                 v, dz)
             if found is not None:
