@@ -121,9 +121,8 @@ def test_the_exact_jacobian_step_solves_the_finite_difference_block():
     tol and its BLOCK_HALF_WIDTH neighbours, by the solution of the block system for the
     Jacobian of F = log(<h^2>/h0^2) in z = log(u + s), here by central differences of
     the full quadrature (tol 1e-10), clipped as every Newton step; the tolerance is
-    the first-order perturbation
-    bound kappa(J) |dJ| / |J| with dJ the change of the difference quotient from
-    step 1e-2 to 5e-3, times 10."""
+    the first-order perturbation bound kappa(J) |dJ| / |J| with dJ the change of the
+    difference quotient from step 1e-2 to 5e-3, times 10."""
     import timesim.tuning as tuning
     from timesim.freqdomain import mean_square_height
 
