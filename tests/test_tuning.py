@@ -97,9 +97,13 @@ def test_no_progress_stops_with_the_best_iterate(monkeypatch):
                    extra="[tuning]\ntarget = 1.1\ntol = 1e-12\nmax_iter = 80\n"
                          "relax_iter = 4\n")
     block = tuning._block_newton_step
+
+    def useless_block_step(*args):
+        v, dz, floor, n = block(*args)
+        return v, 0 * dz, floor, n
+
     with monkeypatch.context() as mp:
-        mp.setattr(tuning, "_block_newton_step", lambda *a: (
-            lambda v, dz, floor, n: (v, 0 * dz, floor, n))(*block(*a)))
+        mp.setattr(tuning, "_block_newton_step", useless_block_step)
         r = self_tune(m)
     assert not r.converged and r.status.startswith("stalled: no progress"), r.status
     assert "then 4 relaxation steps" in r.status and r.relaxation_steps == 4
