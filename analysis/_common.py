@@ -15,26 +15,17 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-TWO_PI = 6.283185307179586
+from timesim.constants import TWO_PI  # noqa: F401 (the figure scripts take it from here)
+from timesim.files.results import read_result
 
 
 def read(result) -> dict:
-    """All datasets of a result file as numpy arrays, plus ``attrs`` (root attributes)
-    and ``units`` (dataset name -> units)."""
-    import h5py
-
-    out: dict = {}
-    with h5py.File(result, "r") as f:
-        out["attrs"] = {k: (v.decode() if isinstance(v, bytes) else v)
-                        for k, v in f.attrs.items()}
-        out["units"] = {}
-        for name, ds in f.items():
-            if not hasattr(ds, "shape"):
-                continue
-            v = ds[()]
-            out[name] = v.decode() if isinstance(v, bytes) else v
-            out["units"][name] = ds.attrs.get("units", "")
-    return out
+    """All root datasets of a result file (:func:`timesim.files.results.read_result`)
+    as numpy arrays or text, plus ``attrs`` (root attributes) and ``units``."""
+    r = read_result(result)
+    out = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in r.data.items()}
+    return out | {"config": r.config, "config_resolved": r.config_resolved,
+                  "attrs": r.attrs, "units": r.units}
 
 
 def title(data: dict, what: str) -> str:

@@ -1,16 +1,18 @@
 """Build every figure: ``python -m analysis.all [runs/experiments] [--quick]
 [--results out/experiments] [--out figures] [--rerun] [--only NAME ...]``.
 
-For each experiment file, runs ``timesim experiment`` when its result is missing
-(or with ``--rerun``), then draws its figure with ``analysis/<figure>.py``.
-Figures of quick results go to ``<out>/quick/``.
+For each experiment file, runs the command ``timesim experiment`` when its result is
+missing (or with ``--rerun``), then draws its figure with ``analysis/<figure>.py``
+from the result file. Figures of quick results go to ``<out>/quick/``.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 
@@ -20,16 +22,16 @@ def experiment_files(folder: Path) -> list[Path]:
 
 def build(path: Path, *, quick: bool, results: Path, out: Path, rerun: bool) -> list[Path]:
     """Run (if needed) and draw one experiment; returns the figure files."""
-    from timesim.experiments import load_experiment, run_experiment
-
-    exp = load_experiment(path, quick=quick)
-    result = exp.default_out(results)
+    table = tomllib.loads(path.read_text()).get("experiment", {})
+    result = Path(results) / f"{path.stem}{'.quick' if quick else ''}.h5"
     if rerun or not result.exists():
         t0 = time.perf_counter()
-        run_experiment(exp, result)
-        print(f"{exp.name}: computed in {time.perf_counter() - t0:.1f} s -> {result}",
+        cmd = ["timesim", "experiment", str(path), "--out", str(result)] + \
+            (["--quick"] if quick else [])
+        subprocess.run(cmd, check=True)
+        print(f"{path.stem}: computed in {time.perf_counter() - t0:.1f} s -> {result}",
               file=sys.stderr)
-    figure = importlib.import_module(f"analysis.{exp.figure}")
+    figure = importlib.import_module(f"analysis.{table.get('figure', path.stem)}")
     return figure.plot(result, out / "quick" if quick else out)
 
 

@@ -25,22 +25,21 @@ from pathlib import Path
 
 import numpy as np
 
-TWO_PI = 2 * np.pi
+from timesim.constants import TWO_PI
+from timesim.files.results import read_result
 CONVERGED_RTOL = 1e-3
 PR_PROXY = 0.05
 
 
 def _read(path):
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        need = ("oscillating", "n_extended", "w_res_last", "x", "shapes", "tm_shapes",
-                "participation")
-        missing = [k for k in need if k not in f]
-        if missing:
-            raise SystemExit(f"{path}: no dataset {missing[0]!r}; write it with "
-                             "`timesim modes CONFIG --vectors --out F.h5` (family neely_kim)")
-        return {k: f[k][()] for k in need}
+    data = read_result(path).data
+    need = ("oscillating", "n_extended", "w_res_last", "x", "shapes", "tm_shapes",
+            "participation")
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise SystemExit(f"{path}: no dataset {missing[0]!r}; write it with "
+                         "`timesim modes CONFIG --vectors --out F.h5` (family neely_kim)")
+    return {k: data[k] for k in need}
 
 
 def isolated_mask(d, others) -> tuple[np.ndarray, str]:

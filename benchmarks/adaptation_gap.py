@@ -21,11 +21,11 @@ import time
 
 import numpy as np
 
-from timesim.config import load_config
-from timesim.freqdomain import mean_square_height
+from timesim.config.loader import load_config
+from timesim.solvers.freqdomain import mean_square_height
 from timesim.model import design
-from timesim.noise import noise_spectrum
-from timesim.run import run
+from timesim.model.noise import noise_spectrum
+from timesim.timedomain.run import run
 
 
 def main():
@@ -41,15 +41,17 @@ def main():
     ap.add_argument("--check-tune", action="store_true")
     args = ap.parse_args()
     head = f"[model]\nN = {args.N}\n[kernel]\n{args.kernel}\n"
-    ref = design(load_config(text=head + f'[activity]\ntype = "cancel"\nf = {args.f}\n'))
-    h0 = np.sqrt(mean_square_height(ref, noise_spectrum(ref.config.noise), tol=1e-6).value)
+    ref_cfg = load_config(text=head + f'[activity]\ntype = "cancel"\nf = {args.f}\n')
+    ref = design(ref_cfg)
+    h0 = np.sqrt(mean_square_height(ref, noise_spectrum(ref_cfg.noise), tol=1e-6).value)
     Cs = ref.C
     prof = "[" + ", ".join(repr(float(v)) for v in h0) + "]"
     print(f"N = {args.N}, kernel {args.kernel!r}, target = RMS at C_100f, f = {args.f}, "
           f"dt = {args.dt:g} s, M = {args.members}")
     if args.check_tune:
-        from timesim.tuning import self_tune
-        t = self_tune(design(load_config(text=head + f"[tuning]\nprofile = {prof}\ntol = 1e-4\n")))
+        from timesim.solvers.tuning import self_tune
+        tcfg = load_config(text=head + f"[tuning]\nprofile = {prof}\ntol = 1e-4\n")
+        t = self_tune(design(tcfg), tcfg.tuning, noise_spectrum(tcfg.noise))
         print(f"self_tune from C = 0: {t.status}, max |C/C* - 1| = "
               f"{np.abs(t.model.C / Cs - 1).max():.2e}")
     print(f"{'tau_a':>6} {'tau_avg':>7} {'model s':>8} {'wall s':>7} {'C gap mean':>11} "

@@ -23,10 +23,10 @@ import time
 
 import numpy as np
 
-from timesim.config import load_config
+from timesim.config.loader import load_config
 from timesim.model import design
-from timesim.run import run
-from timesim.stepper import design_stepper, init_state, member_generators, run_segment, white_noise
+from timesim.timedomain.run import run
+from timesim.timedomain.stepper import design_stepper, init_state, member_generators, run_segment, white_noise
 
 
 def bare(cfg, repeat):
@@ -50,15 +50,15 @@ def bare(cfg, repeat):
 
 def timed_run(cfg, repeat):
     """Best process CPU time of run() minus that of designing the run (model, stepper,
-    input: timesim.run._Run), i.e. the chunk loop with its writes and checkpoints; the
+    input: timesim.run.RunPlan), i.e. the chunk loop with its writes and checkpoints; the
     writer's share of the loop; the file size."""
-    from timesim.run import _Run
+    from timesim.timedomain.run import RunPlan
 
     best, io = np.inf, 0.0
     with tempfile.TemporaryDirectory() as d:
         for i in range(repeat):
             t = time.process_time()
-            _Run(cfg)
+            RunPlan(cfg)
             t_design = time.process_time() - t
             t = time.process_time()
             res = run(cfg, os.path.join(d, f"r{i}.h5"), progress=False)

@@ -26,18 +26,19 @@ KERNELS = {
 
 
 def _model(N, kernel, activity='type = "cancel"\nf = 0.99'):
-    from timesim.config import load_config
+    from timesim.config.loader import load_config
     from timesim.model import design
     return design(load_config(text=f"[model]\nN = {N}\n[kernel]\n{KERNELS[kernel]}\n"
                                    f"[activity]\n{activity}\n"))
 
 
 def _task(name, N, kernel, activity, queue):
-    from timesim.eigen import modes, stability, stability_fast
-    from timesim.freqdomain import mean_square_height
-    from timesim.noise import noise_spectrum
+    from timesim.solvers.eigen import modes, stability, stability_fast
+    from timesim.solvers.freqdomain import mean_square_height
+    from timesim.config.specs import NoiseSpec
+    from timesim.model.noise import noise_spectrum
 
-    m = _model(N, kernel, activity)
+    m = _model(N, kernel, activity)     # the configs have no [noise]: the default spectrum
     # warm the JIT caches on a small model so compile (or cache-load) time is not
     # measured; above DENSE_POLES_MAX_STATES states, so that <h^2> takes the same
     # pole-search route as at N = 1000
@@ -45,7 +46,7 @@ def _task(name, N, kernel, activity, queue):
     if name == "fast":
         stability_fast(small)
     elif name == "mean_square" and stability_fast(small).stable:
-        mean_square_height(small, noise_spectrum(small.config.noise))
+        mean_square_height(small, noise_spectrum(NoiseSpec()))
 
     def work():
         if name == "dense":
@@ -55,19 +56,19 @@ def _task(name, N, kernel, activity, queue):
             s = stability_fast(m)
             return {"stable": s.stable, "max_growth": s.max_growth}
         if name == "mean_square":
-            ms = mean_square_height(m, noise_spectrum(m.config.noise), tol=1e-4)
+            ms = mean_square_height(m, noise_spectrum(NoiseSpec()), tol=1e-4)
             return {"rel_error_estimate": float(ms.rel_error.max()),
                     "n_evaluations": ms.n_evaluations}
         import numpy as np
         import scipy.linalg as sla
-        from timesim.statespace import jacobian, layout, state_scaling
+        from timesim.solvers.statespace import jacobian, layout, state_scaling
         J, b, _ = jacobian(m)
         T = state_scaling(m)
         P = sla.solve_continuous_lyapunov(J / T[:, None] * T[None, :],
-                                          -np.outer(b / T, b / T) * m.config.noise.level ** 2)
+                                          -np.outer(b / T, b / T) * NoiseSpec().level ** 2)
         h = layout(m).h
         ref = np.diag(P)[h] * T[h] ** 2
-        ms = mean_square_height(m, noise_spectrum(m.config.noise), tol=1e-4)
+        ms = mean_square_height(m, noise_spectrum(NoiseSpec()), tol=1e-4)
         return {"achieved_rel_error": float(np.max(np.abs(ms.value / ref - 1)))}
 
     # timed without tracing (tracemalloc slows every allocation), then run again

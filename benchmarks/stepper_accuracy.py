@@ -28,10 +28,10 @@ import time
 import numpy as np
 import scipy.linalg as sla
 
-from timesim.config import load_config
+from timesim.config.loader import load_config
 from timesim.model import design
-from timesim.statespace import jacobian, layout, state_scaling
-from timesim.stepper import design_stepper, discrete_rate, transition_matrices
+from timesim.solvers.statespace import jacobian, layout, state_scaling
+from timesim.timedomain.stepper import design_stepper, discrete_rate, transition_matrices
 
 SIGMA = 1e-3
 DTS = (1e-6, 2e-6, 5e-6, 1e-5, 2e-5, 5e-5)

@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from timesim.config import load_config
+from timesim.config.loader import load_config
 from timesim.model import design
-from timesim.stepper import (design_stepper, init_state, member_generators, run_segment,
+from timesim.timedomain.stepper import (design_stepper, init_state, member_generators, run_segment,
                              white_noise)
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from timesim import sweep as sw
+import timesim.commands.sweep as sw
 
 
 def main(argv=None) -> int:

@@ -55,10 +55,10 @@ import numpy as np
 import scipy.linalg as sla
 from numba import njit
 
-from timesim.config import load_config
+from timesim.config.loader import load_config
 from timesim.model import design
-from timesim.statespace import jacobian, layout, pressure_matrix, segment_blocks, state_scaling
-from timesim.stepper import (DEFAULT_DT, design_stepper, from_statespace, init_state,
+from timesim.solvers.statespace import jacobian, layout, pressure_matrix, segment_blocks, state_scaling
+from timesim.timedomain.stepper import (DEFAULT_DT, design_stepper, from_statespace, init_state,
                              member_generators, run_segment, to_statespace, white_noise)
 
 SIGMA = 1e-3   # Pa s^1/2
@@ -93,7 +93,7 @@ class Rhs:
         D = np.zeros((N, s, s))
         D[0, :2, :2] = ow
         D[1:] = D0 + model.C[:, None, None] * D1
-        p = model.config.model
+        p = model.params
         self.sig_inv = np.concatenate([[1 / p.sigma_ow], np.full(N - 1, 1 / p.sigma_bm)])
         self.inj = np.zeros(N)
         self.inj[0] = p.G_me
@@ -280,10 +280,12 @@ def time_threads(model, members, steps, repeat, dt=DEFAULT_DT, adapt=False):
     """Per-realisation wall s per simulated s, (M, threads) for M in ``members`` and
     threads 1 and 2 (noise draw included); optional online adaptation (held at the
     target so that C keeps moving but stays bounded: m starts at h0^2)."""
-    from timesim.adaptation import design_adaptation
+    from timesim.config.specs import AdaptationSpec
+    from timesim.timedomain.adaptation import design_adaptation
 
     co = design_stepper(model, dt)
-    ad = design_adaptation(model, h0=np.full(model.x.size, 1e-8), C_100=model.C / 0.99) \
+    ad = design_adaptation(model, AdaptationSpec(enabled=True), h0=np.full(model.x.size, 1e-8),
+                           C_100=model.C / 0.99) \
         if adapt else None
     cases = {}
     for M in members:

@@ -1,7 +1,7 @@
 """Shared fixtures: small models built once per session (keeps JIT and design cost low)."""
 import pytest
 
-from timesim.config import load_config
+from timesim.config.loader import load_config
 from timesim.model import design
 
 KERNELS = {
@@ -16,11 +16,21 @@ KERNELS = {
 }
 
 
-def make_model(N=40, kernel="exponential", variant="standard", activity='type = "cancel"\nf = 0.9',
-               extra=""):
+def make_config(N=40, kernel="exponential", variant="standard",
+                activity='type = "cancel"\nf = 0.9', extra=""):
     text = (f'[model]\nN = {N}\nvariant = "{variant}"\n[kernel]\n{KERNELS[kernel]}\n'
             f'[activity]\n{activity}\n{extra}')
-    return design(load_config(text=text))
+    return load_config(text=text)
+
+
+def make_case(**kw):
+    """(config, designed model) of :func:`make_config`."""
+    cfg = make_config(**kw)
+    return cfg, design(cfg)
+
+
+def make_model(**kw):
+    return make_case(**kw)[1]
 
 
 @pytest.fixture(scope="session")

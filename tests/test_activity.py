@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from timesim.kernels import impedance_at
+from timesim.model.kernels import impedance_at
 
 from conftest import KERNELS
 
@@ -25,7 +25,7 @@ def test_cancel_sets_net_friction_and_resonance(model_factory, kernel, variant, 
 @pytest.mark.parametrize("kernel", ["exponential", "zero_derivative", "approximate_derivative"])
 def test_passive_resonance_option_uses_w_pas(model_factory, kernel):
     m = model_factory(kernel=kernel, activity='type = "cancel"\nf = 0.9\nresonance = "passive"')
-    from timesim.kernels import kernel_response_at
+    from timesim.model.kernels import kernel_response_at
     w_pas = np.sqrt(m.K)
     im_z = m.xi * w_pas + m.C * kernel_response_at(m.terms, w_pas).imag
     assert np.allclose(im_z / (m.xi * w_pas), 0.1, atol=1e-10, rtol=0)
@@ -47,7 +47,7 @@ def test_exponential_resonance_shift_is_analytic(model_factory):
 def test_inactive_band_and_passive_limit(model_factory):
     m = model_factory(kernel="zero_derivative",
                       activity='type = "cancel"\nf = 0.99\ninactive = [0.45, 0.55]')
-    L = m.config.model.L
+    L = m.params.L
     band = (m.x > 0.45 * L) & (m.x < 0.55 * L)
     assert band.any() and np.all(m.C[band] == 0) and np.all(m.C[~band] != 0)
     assert np.allclose(m.w_res[band], np.sqrt(m.K[band]), rtol=1e-14)

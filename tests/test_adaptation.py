@@ -10,14 +10,14 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from timesim.adaptation import cancelling_scale, design_adaptation
-from timesim.config import load_config
-from timesim.freqdomain import mean_square_height
+from timesim.timedomain.adaptation import cancelling_scale, design_adaptation
+from timesim.config.loader import load_config
+from timesim.solvers.freqdomain import mean_square_height
 from timesim.model import design
-from timesim.noise import noise_spectrum
-from timesim.params import AdaptationSpec
-from timesim.run import run
-from timesim.stepper import (design_stepper, init_state, member_generators, run_segment,
+from timesim.model.noise import noise_spectrum
+from timesim.config.specs import AdaptationSpec, NoiseSpec
+from timesim.timedomain.run import run
+from timesim.timedomain.stepper import (design_stepper, init_state, member_generators, run_segment,
                              white_noise)
 
 KERNEL = '[kernel]\ntype = "zero_derivative"\nalpha1 = 1.0\nalpha2 = 2.0\n'
@@ -71,7 +71,7 @@ def test_clamp_freeze_inactive_and_m_init():
     spec = AdaptationSpec(enabled=True, tau_a=1e-3, tau_avg=1.0, clamp=(0.0, 0.5),
                           m_init="zero")
     ad, st = silent_run(m, spec, 400)
-    L = m.config.model.L
+    L = m.params.L
     band = (m.x > 0.45 * L) & (m.x < 0.55 * L)
     assert band.any() and np.all(st.C[band] == 0) and np.all(ad.rate[band] == 0)
     assert np.allclose(st.C[~band, 0], 0.5 * C100[~band], rtol=1e-15)   # reached the clamp
@@ -95,7 +95,7 @@ def test_default_clamp_keeps_net_friction_positive():
     pushed hard (m = 0 far below h0^2) stops at u = 1 - C/C_100 = 1e-3 instead of
     crossing to negative net friction; [-inf, inf] removes the clamp (it then crosses).
     Both ends checked: a huge h pushes the other way, to u = 4."""
-    from timesim.params import U_MAX, U_MIN_ONLINE
+    from timesim.config.specs import U_MAX, U_MIN_ONLINE
 
     m = model()
     C100 = cancelling_scale(m)
@@ -122,7 +122,7 @@ def test_initial_C_outside_the_clamp_is_refused_and_info_reports_the_clamp(tmp_p
         run(load_config(text=base + '[activity]\ntype = "cancel"\nf = 1.0\n'
                         '[adaptation]\nenabled = true\nprofile = [' + ", ".join(["1e-9"] * 11)
                         + ']\n'), None, progress=False)
-    from timesim.run import info
+    from timesim.timedomain.run import info
     text = (base + '[adaptation]\nenabled = true\nm_init = "zero"\ntau_a = 1e-3\nprofile = ['
             + ", ".join(["1e-6"] * 11) + ']\n[output]\nrecord_every = 1e-3\n')
     res = run(load_config(text=text), tmp_path / "r.h5", progress=False)
@@ -197,7 +197,7 @@ def test_adapted_run_holds_the_target_and_reaches_the_fixed_point():
     ref = design(load_config(text=f'[model]\nN = {N}\n{kern}[activity]\ntype = "cancel"\n'
                                   'f = 0.9\n'))
     assert np.allclose(ref.C, 0.9)
-    h0 = np.sqrt(mean_square_height(ref, noise_spectrum(ref.config.noise), tol=1e-6).value)
+    h0 = np.sqrt(mean_square_height(ref, noise_spectrum(NoiseSpec()), tol=1e-6).value)
     prof = "[" + ", ".join(repr(float(v)) for v in h0) + "]"
     cfg = load_config(text=f'[model]\nN = {N}\n{kern}[adaptation]\nenabled = true\n'
                            f'profile = {prof}\ntau_a = 2.0\ntau_avg = 0.2\n'
@@ -233,16 +233,17 @@ def test_bad_adaptation_config_is_named():
 def test_averaging_number_of_the_derivative_kernel_is_analytic(scaled):
     """Derivative kernel: C_100 = 1 and C_100f leaves net friction u = 1 - f exactly, so
     T_r / tau_h = xi u^2 tau_a (scaled or not, since C_100 = 1); the inactive band is NaN."""
-    from timesim.adaptation import averaging_number
+    from timesim.timedomain.adaptation import averaging_number
 
     f, tau_a = 0.97, 40.0
     text = (f'[model]\nN = 30\n[kernel]\ntype = "derivative"\n[activity]\ntype = "cancel"\n'
             f'f = {f}\ninactive = [0.45, 0.55]\n[adaptation]\nenabled = true\n'
             f'tau_a = {tau_a}\nscaled = {str(scaled).lower()}\n')
-    m = design(load_config(text=text))
-    ad = design_adaptation(m, h0=np.ones(m.x.size))
+    cfg = load_config(text=text)
+    m = design(cfg)
+    ad = design_adaptation(m, cfg.adaptation, h0=np.ones(m.x.size))
     got = averaging_number(m, ad)
-    xi = m.config.model.xi
+    xi = m.params.xi
     assert np.all(np.isnan(got[~ad.active])) and (~ad.active).sum() >= 2
     assert np.allclose(got[ad.active], xi * (1 - f) ** 2 * tau_a, rtol=1e-9)
 
@@ -253,7 +254,8 @@ def test_info_reports_the_averaging_number_of_a_run(tmp_path, monkeypatch):
     ~1e-8 relative over the run, so it is xi u^2 tau_a; NaN in the inactive band."""
     import argparse
 
-    from timesim.run import cmd_info, info
+    from timesim.cli.main import cmd_info
+    from timesim.timedomain.run import info
 
     f, tau_a = 0.97, 1e6
     text = (f'[model]\nN = 30\n[kernel]\ntype = "derivative"\n[activity]\ntype = "cancel"\n'
@@ -270,11 +272,11 @@ def test_info_reports_the_averaging_number_of_a_run(tmp_path, monkeypatch):
     assert f"median {xi * (1 - f) ** 2 * tau_a:.3g}" in human and \
         f"< 1 at 0 of {(~band).sum()} points" in human
     # a mean C that cannot be designed (e.g. no resonance left) is reported, info goes on
-    from timesim.model import Model
+    from timesim.model.box import BoxModel
 
     def refuse(self, C):
         raise ValueError("no resonance (Re Z = 0) found")
-    monkeypatch.setattr(Model, "with_activity", refuse)
+    monkeypatch.setattr(BoxModel, "with_activity", refuse)
     d = info(tmp_path / "r.h5")
     assert "averaging_number" not in d and "no resonance" in d["averaging_number_error"]
     assert d["status"] == "completed"
@@ -283,7 +285,7 @@ def test_info_reports_the_averaging_number_of_a_run(tmp_path, monkeypatch):
 def test_averaging_number_scales_with_the_rule_rate():
     """Zero-derivative kernel (C_100 != 1): the unscaled rule moves u by 1/(C_100 tau_a)
     per unit error instead of 1/tau_a, so its number is |C_100| times the scaled one."""
-    from timesim.adaptation import averaging_number
+    from timesim.timedomain.adaptation import averaging_number
 
     m = model(N=30).with_activity(0.5 * cancelling_scale(model(N=30)))
     h0 = np.ones(m.x.size)

@@ -13,18 +13,18 @@ import numpy as np
 import pytest
 
 import timesim
-from timesim.cli import main
-from timesim.config import load_config
-from timesim.eigen import modes, stability
-from timesim.freqdomain import mean_square_height, tone_response
-from timesim.io import read_result
+from timesim.cli.main import main
+from timesim.config.loader import load_config
+from timesim.solvers.eigen import modes, stability
+from timesim.solvers.freqdomain import mean_square_height, tone_response
+from timesim.files.results import read_result
 from timesim.model import design
-from timesim.noise import noise_spectrum
+from timesim.model.noise import noise_spectrum
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs"
 QUICK = str(RUNS / "quickstart.toml")
-TWO_PI = 2 * np.pi
+from timesim.constants import TWO_PI
 
 MODES_KEYS = {"command", "method", "N", "n_states", "n_localized", "n_extended", "extended_hz",
               "extended_growth_rate", "w_res_last_hz", "x_last_m", "w_res_last_note",
@@ -110,8 +110,8 @@ def test_modes_out_writes_eigenvalues_shapes_units_and_config(capsys, tmp_path):
     assert r["shapes"].shape == (r["oscillating"].size, 29)
     np.testing.assert_allclose(np.abs(r["shapes"]).max(axis=1), 1.0, rtol=1e-12)
     again = load_config(text=r.config)   # the override is part of the stored config
-    assert again.model.N == 30 and again.kernel == m.config.kernel
-    assert load_config(text=r.config_resolved).activity == m.config.activity
+    assert again.model.N == 30 and again.kernel == m.kernel
+    assert load_config(text=r.config_resolved).activity == m.activity
 
 
 def test_vectors_need_the_dense_route(capsys):
@@ -165,7 +165,7 @@ def test_version_and_light_import():
     code = ("import sys, timesim; assert 'numba' not in sys.modules, 'numba imported'; "
             "assert 'timesim.model' not in sys.modules; "
             "from timesim.config import load_config; assert timesim.load_config is load_config; "
-            "assert callable(timesim.design) and timesim.eigen.modes is timesim.modes")
+            "assert callable(timesim.design) and timesim.modes is timesim.solvers.eigen.modes")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
 
@@ -177,8 +177,9 @@ def test_spectrum_json_matches_the_api_and_writes_units(capsys, tmp_path):
     status, d, _, _ = run(capsys, "spectrum", QUICK, "--set", "model.N=30", "--set",
                           "activity.f=0.9", "--tol", "1e-4", "--json", "--out", out)
     assert status == 0 and SPECTRUM_KEYS <= set(d)
-    m = quick_model("model.N=30", "activity.f=0.9")
-    ms = mean_square_height(m, noise_spectrum(m.config.noise), tol=1e-4)
+    cfg = load_config(QUICK, overrides=["model.N=30", "activity.f=0.9"])
+    m = design(cfg)
+    ms = mean_square_height(m, noise_spectrum(cfg.noise), tol=1e-4)
     rms = np.array(d["rms_height_m"])
     assert rms.size == 29 == len(d["x_m"]) == len(d["w_res_hz"]) == len(d["rms_rel_error"])
     np.testing.assert_allclose(rms, np.sqrt(ms.value), rtol=1e-12)
@@ -219,7 +220,7 @@ def test_tone_json_profile_and_level(capsys, tmp_path):
     np.testing.assert_allclose(d["amplitude_m"], t.amplitude, rtol=1e-12)
     np.testing.assert_allclose(d["phase_rad"], t.phase, rtol=1e-12)
     assert d["peak_amplitude_m"] == max(d["amplitude_m"])
-    assert abs(d["peak_x_m"] - d["place_x_m"]) < 0.1 * m.config.model.L
+    assert abs(d["peak_x_m"] - d["place_x_m"]) < 0.1 * m.params.L
     out = tmp_path / "t.h5"
     _, d20, _, _ = run(capsys, *args, "--level", "20", "--json", "--out", out)
     np.testing.assert_allclose(d20["amplitude_m"], 10 * np.array(d["amplitude_m"]), rtol=1e-12)

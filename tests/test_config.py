@@ -1,7 +1,7 @@
 """Config validation: every bad input names its field, its value and the allowed range."""
 import pytest
 
-from timesim.config import load_config
+from timesim.config.loader import load_config
 from timesim.model import design
 
 BAD = [

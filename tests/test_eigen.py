@@ -1,4 +1,4 @@
-"""Eigenmodes and stability (timesim.eigen): dense route, uncoupled oscillators, fast path.
+"""Eigenmodes and stability (timesim.solvers.eigen): dense route, uncoupled oscillators, fast path.
 
 Tolerances:
 * 1e-7 relative between eigenvalues from two exact routes (dense LAPACK on J versus
@@ -14,11 +14,11 @@ Tolerances:
 import numpy as np
 import pytest
 
-from timesim.config import load_config
-from timesim.eigen import (local_growth, modes, stability, stability_fast,
+from timesim.config.loader import load_config
+from timesim.solvers.eigen import (local_growth, modes, stability, stability_fast,
                            uncoupled_eigenvalues)
 from timesim.model import design
-from timesim.statespace import jacobian, pencil
+from timesim.solvers.statespace import jacobian, pencil
 
 RTOL = 1e-7
 
@@ -108,7 +108,7 @@ def test_split_uses_w_res_last():
     assert np.all(md.extended.imag <= wl) and np.all(md.localized.imag > wl)
     assert md.extended.size + md.localized.size == md.oscillating.size
     # the split is the active resonance at x_{N-1}, not the passive one at x = L:
-    p = m.config.model
+    p = m.params
     w_L = p.w0 * np.exp(-p.k * p.L)
     assert np.any((md.extended.imag > w_L) & (md.extended.imag <= wl))
     f = stability_fast(m)
@@ -135,7 +135,7 @@ def test_mode_shapes_and_peaks():
     assert np.all(match(md.oscillating, modes(m).oscillating) < RTOL)  # geev with/without vectors
     assert md.shapes.shape == (md.oscillating.size, m.x.size)
     np.testing.assert_allclose(np.abs(md.shapes).max(axis=1), 1.0, rtol=1e-14)
-    p = m.config.model
+    p = m.params
     np.testing.assert_allclose(md.peak_x, np.log(p.w0 / md.localized.imag) / p.k, rtol=1e-14)
     # localized modes peak near the place of their resonance (within 5% of L)
     assert np.all(np.abs(md.peak_x_measured - md.peak_x) < 0.05 * p.L)

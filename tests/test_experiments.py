@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
-from timesim.cli import main
+from timesim.cli.main import main
 from timesim.experiments import KINDS, load_experiment
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,7 +15,7 @@ import timesim
 from timesim.experiments import load_experiment, run_experiment
 
 ROOT = Path(__file__).resolve().parents[1] / "runs" / "experiments"
-TWO_PI = 2 * math.pi
+from timesim.constants import TWO_PI
 
 
 def run(tmp_path, name, *sets, quick=True):
@@ -34,7 +34,7 @@ def test_all_eigenvalues_counts_and_trace(tmp_path):
     non-oscillating ones, one per kernel state; their sum is trace J (an identity of the
     matrix, independent of the eigen solver); each real eigenvalue lies near a kernel
     decay rate -r: the local feedback shifts it by ~f xi = 99 1/s, <= 5 % of r >= 2100 1/s."""
-    from timesim.statespace import jacobian
+    from timesim.solvers.statespace import jacobian
 
     d, _, s, exp = run(tmp_path, "all_eigenvalues", "model.N=40")
     N = 40
@@ -51,7 +51,7 @@ def test_all_eigenvalues_counts_and_trace(tmp_path):
 
 def _tuned_file(tmp_path, overrides):
     """An HDF5 file whose C is C_50 (stands in for a self-tuned profile)."""
-    from timesim.activity import cancelling_activity
+    from timesim.model.activity import cancelling_activity
 
     m = timesim.design(load_experiment(ROOT / "tone_profiles.toml", overrides=overrides).config)
     C, _ = cancelling_activity(m.K, m.xi, m.terms, m.x, 0.5)
@@ -93,8 +93,8 @@ def test_rms_vs_activity_equals_reduced_friction(tmp_path):
     """Derivative kernel: C_100f = f, and uniform C is the passive model with friction
     xi (1 - C) (an independent route through model.xi); the curve rises monotonically,
     and C at x0 alone raises the RMS there less than C everywhere."""
-    from timesim.freqdomain import mean_square_height
-    from timesim.noise import noise_spectrum
+    from timesim.solvers.freqdomain import mean_square_height
+    from timesim.model.noise import noise_spectrum
 
     d, _, s, exp = run(tmp_path, "rms_vs_activity", "model.N=60",
                        "experiment.f_values=[0.0, 0.5, 0.9, 0.99]")

@@ -146,10 +146,10 @@ def test_unstable_growth_caught_and_rate_matches_eigenvalue(quick):
 
 
 def test_cochleagram_peak_place_follows_the_tones(quick):
-    from timesim.config import load_config
-    from timesim.freqdomain import transfer_function
+    from timesim.config.loader import load_config
+    from timesim.solvers.freqdomain import transfer_function
     from timesim.model import design
-    from timesim.stepper import warped_frequency
+    from timesim.timedomain.stepper import warped_frequency
 
     exp = load_experiment(EXP / "td16_cochleagram.toml", quick=True)
     d = _read(quick("td16_cochleagram"))
@@ -177,9 +177,9 @@ def test_cochleagram_peak_place_follows_the_tones(quick):
 def test_run_files_are_reused_and_resumed(tmp_path):
     """timed_run: a completed file is reused as is; an interrupted one is resumed to the
     end (statistics as an uninterrupted run)."""
-    from timesim.config import load_config
-    from timesim.experiments.timedomain import timed_run
-    from timesim.run import run
+    from timesim.config.loader import load_config
+    from timesim.experiments.runfiles import timed_run
+    from timesim.timedomain.run import run
 
     text = ('[model]\nN = 30\n[simulation]\ndt = 5e-5\nduration = 0.2\nseed = 3\n'
             '[checkpoint]\nevery = 0.05\n[output]\nbatch = 0.05\n')
@@ -223,7 +223,7 @@ def test_run_files_are_reused_and_resumed(tmp_path):
     ("unstable_growth", {"delays": 0}, r"delays = 0"),
 ])
 def test_bad_options_name_the_field(kind, table, match):
-    from timesim.config import load_config
+    from timesim.config.loader import load_config
     from timesim.experiments import kind_function
 
     cfg = load_config(text='[model]\nN = 20\n[adaptation]\nenabled = true\n'

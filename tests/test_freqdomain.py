@@ -3,11 +3,12 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from timesim.freqdomain import (mean_square_height, mean_square_jvp, stability_criterion,
+from timesim.solvers.freqdomain import (mean_square_height, mean_square_jvp, stability_criterion,
                                 tone_response, transfer_function)
-from timesim.noise import noise_spectrum
-from timesim.params import TWO_PI, NoiseSpec
-from timesim.statespace import jacobian, layout, state_scaling
+from timesim.model.noise import noise_spectrum
+from timesim.constants import TWO_PI
+from timesim.config.specs import NoiseSpec
+from timesim.solvers.statespace import jacobian, layout, state_scaling
 
 from conftest import KERNELS
 
@@ -102,8 +103,8 @@ def test_mean_square_jvp_matches_lyapunov_derivative(model_factory, kernel, acti
 
 def test_quadrature_panel_limit_fails_clearly(model_factory):
     """The panel budget (memory) is a limit with a message, not an out-of-memory."""
-    from timesim import quadrature
-    from timesim.freqdomain import freq_args
+    from timesim.solvers import quadrature
+    from timesim.solvers.frequency_kernels import freq_args
     m = model_factory(N=30, kernel="zero_derivative", activity='type = "cancel"\nf = 0.9')
     w_max = 10.0 * float(np.max(m.w_res))
     edges = np.linspace(0.0, w_max, 5)
@@ -135,8 +136,8 @@ def test_tone_response_peaks_at_the_place(model_factory):
     for f_hz in (300.0, 2000.0):
         r = tone_response(m, f_hz, level_db_spl=60.0)
         x_peak = r.x[np.argmax(r.amplitude)]
-        x_place = np.log(m.config.model.w0 / (TWO_PI * f_hz)) / m.config.model.k
-        assert abs(x_peak - x_place) < 0.1 * m.config.model.L
+        x_place = np.log(m.params.w0 / (TWO_PI * f_hz)) / m.params.k
+        assert abs(x_peak - x_place) < 0.1 * m.params.L
         H = transfer_function(m, TWO_PI * f_hz).h[0]
         assert np.allclose(r.amplitude, np.sqrt(2) * 20e-6 * 1e3 * np.abs(H), rtol=1e-12)
         assert np.all(np.diff(r.phase[: np.argmax(r.amplitude)]) < 0)  # travelling wave lag

@@ -12,16 +12,16 @@ import pytest
 import scipy.linalg as sla
 from scipy.io import wavfile
 
-from timesim.config import load_config
-from timesim.freqdomain import mean_square_height, transfer_function
-from timesim.inputs import (InputPlan, Waveform, level_pa, make_input, ramp, resample,
+from timesim.config.loader import load_config
+from timesim.solvers.freqdomain import mean_square_height, transfer_function
+from timesim.timedomain.inputs import (InputPlan, Waveform, level_pa, make_input, ramp, resample,
                             shape_noise, shaping_filter)
 from timesim.model import design
-from timesim.noise import noise_spectrum
-from timesim.params import InputSpec, NoiseSpec
-from timesim.run import run
-from timesim.statespace import layout, state_scaling
-from timesim.stepper import (design_stepper, init_state, member_generators, run_segment,
+from timesim.model.noise import noise_spectrum
+from timesim.config.specs import InputSpec, NoiseSpec
+from timesim.timedomain.run import run
+from timesim.solvers.statespace import layout, state_scaling
+from timesim.timedomain.stepper import (design_stepper, init_state, member_generators, run_segment,
                              transition_matrices, warped_frequency, white_noise)
 
 STABLE = ('[kernel]\ntype = "zero_derivative"\nalpha1 = 1.0\nalpha2 = 2.0\n'
@@ -55,7 +55,7 @@ def test_shaped_noise_has_exactly_the_spectral_mean_square(color, dt):
     slip (e.g. the filter stepped explicitly, or its direct term dropped) is O(1) or
     O((w dt)^2) ~ 1e-2 at dt = 1e-4."""
     m = model(color=color)
-    sp = noise_spectrum(m.config.noise)
+    sp = noise_spectrum(NoiseSpec(color=color))
     ref = mean_square_height(m, sp, tol=1e-7).value
     co = design_stepper(m, dt)
     filt = shaping_filter(sp, dt)

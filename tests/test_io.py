@@ -1,11 +1,11 @@
-"""HDF5 result files (timesim.io): units, config text, version, compression, round trip."""
+"""HDF5 result files (timesim.files.results): units, config text, version, compression, round trip."""
 import h5py
 import numpy as np
 import pytest
 
 import timesim
-from timesim.config import load_config
-from timesim.io import (CHUNK_MIN_SIZE, read_result, resolved_config_text, write_dataset,
+from timesim.config.loader import load_config
+from timesim.files.results import (CHUNK_MIN_SIZE, read_result, resolved_config_text, write_dataset,
                         write_result)
 from timesim.model import design
 
@@ -68,8 +68,9 @@ def test_bad_arguments_are_refused(tmp_path):
 
 def test_dataset_C_is_an_activity_profile(tmp_path):
     """A result's C dataset feeds [activity] type = "profile", path = ... (model.py)."""
-    base = design(load_config(text='[model]\nN = 20\n[activity]\ntype = "cancel"\nf = 0.5'))
-    write_result(tmp_path / "c.h5", "demo", base.config.text, {"C": (base.C, "1")})
+    cfg = load_config(text='[model]\nN = 20\n[activity]\ntype = "cancel"\nf = 0.5')
+    base = design(cfg)
+    write_result(tmp_path / "c.h5", "demo", cfg.text, {"C": (base.C, "1")})
     m = design(load_config(text=f'[model]\nN = 20\n[activity]\ntype = "profile"\n'
                                 f'path = "{tmp_path / "c.h5"}"'))
     np.testing.assert_array_equal(m.C, base.C)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from timesim.kernels import impulse_response, kernel_response
+from timesim.model.kernels import impulse_response, kernel_response
 
 from conftest import KERNELS
 
@@ -60,7 +60,7 @@ def test_derivative_kernel_is_minus_i_xi_w(model_factory):
 
 def test_piecewise_switches_at_split(model_factory):
     m = model_factory(kernel="piecewise", activity='type = "none"')
-    L = m.config.model.L
+    L = m.params.L
     base = m.x < 0.4 * L
     assert np.all(m.terms.c[1, base] == 0)              # exponential: one live term
     assert np.all(m.terms.c[1, ~base] == -4.0)          # zero derivative: -(a2/a1)^2

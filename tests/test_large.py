@@ -5,11 +5,12 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from timesim.freqdomain import mean_square_height, resonance_poles
-from timesim.noise import noise_spectrum
-from timesim.params import NoiseSpec
+from timesim.solvers.freqdomain import mean_square_height
+from timesim.solvers.poles import resonance_poles
+from timesim.model.noise import noise_spectrum
+from timesim.config.specs import NoiseSpec
 
-from conftest import make_model
+from conftest import make_case, make_model
 from test_freqdomain import lyapunov_mean_square
 
 pytestmark = pytest.mark.slow
@@ -18,7 +19,7 @@ pytestmark = pytest.mark.slow
 @pytest.mark.parametrize("activity", ['type = "none"', 'type = "cancel"\nf = 0.99'])
 def test_mean_square_on_the_O_N_route_matches_lyapunov(activity, monkeypatch):
     """N = 400 (1598 states): poles from Newton + fast path, not dense eig."""
-    import timesim.freqdomain as fd
+    import timesim.solvers.freqdomain as fd
     m = make_model(N=400, kernel="zero_derivative", activity=activity)
     monkeypatch.setattr(fd, "DENSE_POLES_MAX_STATES", 0)
     poles, complete = resonance_poles(m)
@@ -31,13 +32,19 @@ def test_mean_square_on_the_O_N_route_matches_lyapunov(activity, monkeypatch):
 
 
 @lru_cache(maxsize=None)
-def _tuned(target: float):
-    """self_tune at N = 1000 (white noise, zero-derivative kernel (1, 2)) from C = 0."""
-    from timesim.tuning import self_tune
+def _tuned_case(target: float):
+    """(config, self_tune result) at N = 1000 (white noise, zero-derivative kernel
+    (1, 2)) from C = 0."""
+    from timesim.model.noise import noise_spectrum
+    from timesim.solvers.tuning import self_tune
 
-    return self_tune(make_model(
-        N=1000, kernel="zero_derivative", activity='type = "none"',
-        extra=f"[tuning]\ntarget = {target}\ntol = 2e-3\nmax_iter = 150\n"))
+    cfg, m = make_case(N=1000, kernel="zero_derivative", activity='type = "none"',
+                       extra=f"[tuning]\ntarget = {target}\ntol = 2e-3\nmax_iter = 150\n")
+    return cfg, self_tune(m, cfg.tuning, noise_spectrum(cfg.noise))
+
+
+def _tuned(target: float):
+    return _tuned_case(target)[1]
 
 
 @pytest.mark.parametrize("target", [5.0, 10.0])
@@ -49,7 +56,7 @@ def test_self_tuning_converges_at_N_1000(target):
     their <h^2> ratio stays 1.8-2.5e-3 from the passive one (measured at 5x and 10x,
     tuning.py), which puts a floor of ~1e-3 under the max residual (runs ended at
     0.95-1.2e-3 there while every other point was within 1e-4)."""
-    from timesim.eigen import modes, stability
+    from timesim.solvers.eigen import modes, stability
 
     r = _tuned(target)
     assert r.converged, r.status   # residual <= tol = 2e-3
@@ -63,13 +70,13 @@ def test_online_rule_holds_the_spectral_fixed_point_at_N_1000():
     every point's time-domain <h^2> within N_SIGMA = 4 AR(1)-corrected standard
     errors of self_tune's h0^2 = (5x passive RMS)^2 (the run computes its own h0 the
     same way). 100 model-s, burn-in 20 s: ~3 min after the 5x self_tune (2026-12-14)."""
-    from timesim.config import load_config
-    from timesim._runstats import ar1_stderr, batch_lag1
-    from timesim.run import run
+    from timesim.config.loader import load_config
+    from timesim.timedomain.statistics import ar1_stderr, batch_lag1
+    from timesim.timedomain.run import run
 
-    r = _tuned(5.0)
+    cfg, r = _tuned_case(5.0)
     assert r.converged, r.status
-    text = (r.model.config.text + "\n[adaptation]\nenabled = true\ntarget = 5.0\n"
+    text = (cfg.text + "\n[adaptation]\nenabled = true\ntarget = 5.0\n"
             "tau_a = 1000.0\ntau_avg = 0.5\n[simulation]\ndt = 1e-5\nduration = 100.0\n"
             "burn_in = 20.0\nseed = 3\n[output]\nrecord_every = 1.0\n")
     cfg = load_config(text=text, overrides=[

@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from timesim.config import load_config
-from timesim.freqdomain import transfer_function
+from timesim.config.loader import load_config
+from timesim.solvers.freqdomain import transfer_function
 from timesim.model import design
-from timesim.neely_kim_modes import (max_growth, neely_kim_modes, participation_ratio,
+from timesim.solvers.mode_analysis import (max_growth, element_modes, participation_ratio,
                                      stability_boundary, zero_crossings)
-from timesim.statespace import jacobian
+from timesim.solvers.statespace import jacobian
 
 
 def nk(N=60, **kw):
@@ -37,15 +37,15 @@ def test_cgs_to_si_at_two_positions():
     for name, (v1, v2) in hand.items():
         assert m.prof[name][x1] == pytest.approx(v1, rel=1e-8), name
         assert m.prof[name][x2] == pytest.approx(v2, rel=1e-8), name
-    p = nk(params="erratum2011").config.model
+    p = nk(params="erratum2011").params
     assert (p.H, p.W, p.L, p.rho) == pytest.approx((2e-3, 1e-3, 2.5e-2, 1e3))
     assert (p.k_m, p.c_m, p.m_m, p.A_s, p.A_m) == pytest.approx((2.1e6, 4e3, 0.45, 1e-6, 3.5e-5))
-    assert nk(params="1986").config.model.H == pytest.approx(1e-3)
+    assert nk(params="1986").params.H == pytest.approx(1e-3)
 
 
 def test_config_overrides_and_errors():
     m = nk(params="1986", H=3e-3, gamma=0.5)
-    assert m.config.model.H == 3e-3 and np.all(m.C == 0.5)
+    assert m.params.H == 3e-3 and np.all(m.C == 0.5)
     text = '[model]\nfamily = "neely_kim"\nk1 = [0.0, 1.0e10, 400.0]\n'
     assert load_config(text=text).model.k1 == (0.0, 1e10, 400.0)
     bad = [("params = '1999'", "NeelyKimParams.params = '1999'"),
@@ -104,10 +104,10 @@ def test_transfer_function_matches_state_space(params, conv):
 def test_mean_square_matches_lyapunov():
     import scipy.linalg as sla
 
-    from timesim.freqdomain import mean_square_height
-    from timesim.noise import noise_spectrum
-    from timesim.params import NoiseSpec
-    from timesim.statespace import state_scaling
+    from timesim.solvers.freqdomain import mean_square_height
+    from timesim.model.noise import noise_spectrum
+    from timesim.config.specs import NoiseSpec
+    from timesim.solvers.statespace import state_scaling
 
     m = nk(N=30, gamma=0.3)
     J, b, c = jacobian(m)
@@ -153,12 +153,12 @@ def test_shape_measures_on_known_shapes():
 
 def test_modes_split_and_shapes():
     m = nk(N=60)
-    md = neely_kim_modes(m, vectors=True)
+    md = element_modes(m, vectors=True)
     assert md.n_extended == np.count_nonzero(md.oscillating.imag <= m.w_res_last)
     assert np.allclose(np.abs(md.bm).max(axis=1), 1.0)
     J = jacobian(m)[0]
     i = md.n_extended  # lowest localized mode: its eigenvector satisfies J v = lambda v
-    from timesim.statespace import layout
+    from timesim.solvers.statespace import layout
     lay = layout(m)
     lam, V = np.linalg.eig(J)
     j = np.argmin(np.abs(lam - md.oscillating[i]))
@@ -170,7 +170,7 @@ def test_modes_split_and_shapes():
 # --------------------------------------------------------------------------- time domain
 
 def test_stepper_one_step_map_is_the_cayley_transform_of_J():
-    from timesim.stepper import design_stepper, transition_matrices
+    from timesim.timedomain.stepper import design_stepper, transition_matrices
 
     m = nk(N=30)
     dt = 1e-5
@@ -190,7 +190,7 @@ def test_cli_modes_tone_spectrum_and_figure(tmp_path, capsys):
     import json
     from pathlib import Path
 
-    from timesim.cli import main
+    from timesim.cli.main import main
 
     cfg = Path(__file__).parents[1] / "runs" / "neely_kim_erratum2011.toml"
     files = []
@@ -223,7 +223,7 @@ def test_cli_modes_tone_spectrum_and_figure(tmp_path, capsys):
 def test_run_noise_and_tone(tmp_path, capsys):
     import json
 
-    from timesim.cli import main
+    from timesim.cli.main import main
 
     base = ('[model]\nfamily = "neely_kim"\nN = 40\ngamma = 0.3\n'
             '[simulation]\ndt = 1e-6\nduration = 0.004\n[checkpoint]\nevery = 0.004\n')
@@ -244,8 +244,8 @@ def test_run_noise_and_tone(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_validate_quick_passes():
-    from timesim.config import load_config
-    from timesim.validate import validate
+    from timesim.config.loader import load_config
+    from timesim.validation.suite import validate
 
     cfg = load_config(text='[model]\nfamily = "neely_kim"\nN = 40\ngamma = 0.3\n'
                            '[simulation]\ndt = 1e-6\n')
@@ -255,13 +255,8 @@ def test_validate_quick_passes():
 
 
 def test_scan_script_smoke(capsys):
-    import importlib.util
-    from pathlib import Path
+    from timesim.experiments import neely_kim_scan as scan
 
-    spec = importlib.util.spec_from_file_location(
-        "nk_scan", Path(__file__).parents[1] / "analysis" / "neely_kim_scan.py")
-    scan = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(scan)
     assert scan.main(["--N", "30", "40", "60", "--sets", "1986", "--signs", "reciprocal",
                       "--fluids", "b", "--gamma", "0.2"]) == 0
     row = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("1986")]

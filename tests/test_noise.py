@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from timesim.noise import noise_spectrum
-from timesim.params import TWO_PI, NoiseSpec
+from timesim.model.noise import noise_spectrum
+from timesim.constants import TWO_PI
+from timesim.config.specs import NoiseSpec
 
 
 @pytest.mark.parametrize("color, slope", [("pink", -1.0), ("blue", 1.0)])

@@ -1,4 +1,4 @@
-"""Phase-diagram kinds (timesim.experiments.phase) on small grids: the fast-path verdict
+"""Phase-diagram kinds (timesim.experiments.stability) on small grids: the fast-path verdict
 stored per point against the dense eigen solver, the Xi_net curves against the C_100f
 identity Xi_net(x, w_res) = 1 - f, the OW factor, and option errors."""
 from __future__ import annotations
@@ -9,8 +9,8 @@ import h5py
 import numpy as np
 import pytest
 
-from timesim.config import load_config
-from timesim.eigen import modes, stability, stability_fast
+from timesim.config.loader import load_config
+from timesim.solvers.eigen import modes, stability, stability_fast
 from timesim.experiments import load_experiment, run_experiment
 from timesim.model import design
 

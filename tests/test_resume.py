@@ -16,9 +16,9 @@ import h5py
 import numpy as np
 import pytest
 
-from timesim.config import load_config
-from timesim.run import info, run
-from timesim.runfile import read_run
+from timesim.config.loader import load_config
+from timesim.timedomain.run import info, run
+from timesim.files.runfile import read_run
 
 BASE = """
 [model]
@@ -174,7 +174,7 @@ def test_sigterm_closes_cleanly_and_resumes(tmp_path):
 
 def test_resume_refuses_missing_files_and_live_writers(tmp_path):
     with pytest.raises(ValueError, match="no such run file"):
-        from timesim.run import resume
+        from timesim.timedomain.run import resume
         resume(tmp_path / "nothing.h5")
 
 
@@ -182,7 +182,7 @@ def test_read_run_retries_a_read_caught_mid_commit(monkeypatch):
     """A reader can catch a live writer mid-commit (an object briefly unreadable: h5py
     raises KeyError; seen in the SIGKILL test's polling). read_run retries such reads,
     and after READ_RETRIES failures raises the error itself."""
-    import timesim.runfile as rf
+    import timesim.files.runfile as rf
 
     calls = []
 

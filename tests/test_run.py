@@ -13,13 +13,14 @@ import h5py
 import numpy as np
 import pytest
 
-from timesim import runfile
-from timesim.cli import _jsonable
-from timesim.config import load_config
-from timesim.freqdomain import mean_square_height
+from timesim.files import runfile
+from timesim.files.jsonable import jsonable as _jsonable
+from timesim.config.loader import load_config
+from timesim.solvers.freqdomain import mean_square_height
 from timesim.model import design
-from timesim.noise import noise_spectrum
-from timesim.run import cmd_info, cmd_resume, cmd_run, info, resume, run
+from timesim.model.noise import noise_spectrum
+from timesim.cli.main import cmd_info, cmd_resume, cmd_run
+from timesim.timedomain.run import info, resume, run
 
 STABLE = ('[kernel]\ntype = "zero_derivative"\nalpha1 = 1.0\nalpha2 = 2.0\n'
           '[activity]\ntype = "cancel"\nf = 0.5\n')
@@ -250,7 +251,7 @@ def test_threads_setting_changes_no_number(monkeypatch, tmp_path):
     threads. The kernel-level check is in test_stepper.py."""
     import numba
 
-    from timesim import stepper
+    from timesim.timedomain import stepper
 
     if numba.get_num_threads() < 2:
         pytest.skip("needs NUMBA_NUM_THREADS >= 2")

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from timesim import stepper
-from timesim.config import load_config
+from timesim.timedomain import stepper
+from timesim.config.loader import load_config
 from timesim.model import design
-from timesim.statespace import jacobian, layout, state_scaling
-from timesim.stepper import (design_stepper, init_state, member_generators, run_segment,
+from timesim.solvers.statespace import jacobian, layout, state_scaling
+from timesim.timedomain.stepper import (design_stepper, init_state, member_generators, run_segment,
                              transition_matrices, white_noise)
 
 from conftest import KERNELS
@@ -182,7 +182,8 @@ def test_threads_and_trace_points_change_no_number(monkeypatch):
     without adaptation; traces at chosen points are exactly those columns of the
     all-point traces. M = 3 puts two members on one thread and one on the other.
     (PARALLEL_MIN_WORK = 0: calls this small would otherwise stay on one thread.)"""
-    from timesim.adaptation import design_adaptation
+    from timesim.config.specs import AdaptationSpec
+    from timesim.timedomain.adaptation import design_adaptation
 
     import numba
 
@@ -192,7 +193,8 @@ def test_threads_and_trace_points_change_no_number(monkeypatch):
     m = model(kernel="zero_derivative")      # s = 4, as in test_run's check: one compilation
     co = design_stepper(m, 5e-6)
     M, n_steps = 3, 300
-    ad = design_adaptation(m, spectrum=None, h0=np.full(m.C.size, 1e-9), C_100=2 * m.C)
+    ad = design_adaptation(m, AdaptationSpec(enabled=True), h0=np.full(m.C.size, 1e-9),
+                           C_100=2 * m.C)
     pts = np.array([0, 7, m.N - 2])
     for adapt in (None, ad.coeffs(co.dt)):
         runs = []
@@ -221,7 +223,7 @@ def test_factored_sweep_equals_refactoring_every_step():
     """Without adaptation the kernel factors the midpoint system once per call; with an
     adaptation that changes nothing (rate 0, no clamp) it re-factors every step from C.
     Same operations in the same order: the two must agree bit for bit."""
-    from timesim._stepper import AdaptCoeffs
+    from timesim.timedomain.step_kernels import AdaptCoeffs
 
     m = model(kernel="zero_derivative")
     co = design_stepper(m, 5e-6)

@@ -1,4 +1,4 @@
-"""Sweeps (timesim.sweep): grid parsing and validation, per-point results against the
+"""Sweeps (timesim.commands.sweep): grid parsing and validation, per-point results against the
 library called directly, resume after an interruption and after SIGKILL of the
 client, and a LocalCluster of 2 workers, one of them killed mid-sweep."""
 from __future__ import annotations
@@ -16,11 +16,11 @@ import h5py
 import numpy as np
 import pytest
 
-import timesim.sweep as sw
-from timesim.cli import main
-from timesim.config import load_config
-from timesim.eigen import modes, stability
-from timesim.freqdomain import tone_response
+import timesim.commands.sweep as sw
+from timesim.cli.main import main
+from timesim.config.loader import load_config
+from timesim.solvers.eigen import modes, stability
+from timesim.solvers.freqdomain import tone_response
 from timesim.model import design
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -317,7 +317,7 @@ def test_running_scheduler_by_address(client, tmp_path, capsys):
 def test_run_points_equal_direct_runs(tmp_path):
     """sweep run: each point's statistics equal timesim.run.run on the same config
     (same seeds, so bit-identical)."""
-    from timesim.run import run
+    from timesim.timedomain.run import run
 
     out = tmp_path / "s.h5"
     sets = ["model.N=20", "simulation.duration=0.04", "simulation.burn_in=0.0",

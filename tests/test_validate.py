@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from timesim import validate as V
-from timesim.cli import main as cli_main
+from timesim.validation import suite as V
+from timesim.cli.main import main as cli_main
 from timesim.validation import noise as VN
-from timesim.config import load_config
+from timesim.config.loader import load_config
 from timesim.model import design
-from timesim.noise import noise_spectrum
-from timesim.statespace import jacobian
-from timesim.stepper import design_stepper
+from timesim.model.noise import noise_spectrum
+from timesim.solvers.statespace import jacobian
+from timesim.timedomain.stepper import design_stepper
 
 RUNS = Path(__file__).resolve().parent.parent / "runs"
 
@@ -34,7 +34,7 @@ def quick_checks():
 def test_quick_validation_passes(quick_checks):
     """Every quick check passes, none is skipped (the quickstart model is stable and the
     adaptation module exists), and all five kinds of check ran."""
-    failed = [V.format_table([c]) for c in quick_checks if not c.passed]
+    failed = [repr(c.as_dict(details=False)) for c in quick_checks if not c.passed]
     assert not failed, "\n".join(failed)
     assert not [c.name for c in quick_checks if c.skipped]
     names = " | ".join(c.name for c in quick_checks)
@@ -46,11 +46,14 @@ def test_quick_validation_passes(quick_checks):
 
 
 def test_table_and_json(quick_checks):
-    text = V.format_table(quick_checks, "header")
-    assert text.splitlines()[0] == "header"
+    from timesim.cli import format as fmt
+    from timesim.files.jsonable import jsonable
+    summary = {"quick": True, "N": 40, "dt_s": 1e-5, "wall_s": 12.0,
+               "checks": [c.as_dict() for c in quick_checks]}
+    text = fmt.validate(summary)
+    assert text.splitlines()[0] == "timesim validate (quick): N = 40, dt = 1e-05 s, 12 s wall"
     assert f"{len(quick_checks)} passed, 0 failed, 0 skipped" in text
-    from timesim.cli import _jsonable
-    s = json.dumps(_jsonable([c.as_dict() for c in quick_checks]), allow_nan=False)
+    s = json.dumps(jsonable([c.as_dict() for c in quick_checks]), allow_nan=False)
     back = json.loads(s)
     assert all(d["status"] == "pass" for d in back)
     keys = {"name", "measured", "expected", "tolerance", "passed", "note", "unit"}
@@ -98,7 +101,7 @@ def _small():
     m = design(cfg)
     co = design_stepper(m, 1e-5)
     sp = noise_spectrum(cfg.noise)
-    return m, co, sp, V._Chain(m, co, sigma=sp.sigma)
+    return m, co, sp, V.Chain(m, co, sigma=sp.sigma)
 
 
 def _autocov(chain, j, n):

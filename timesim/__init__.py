@@ -7,6 +7,7 @@ Typical use::
     cfg = timesim.load_config("runs/quickstart.toml", overrides=["model.N=400"])
     model = timesim.design(cfg)
     verdict = timesim.stability(timesim.modes(model))
+    result = timesim.run(timesim.load_config("runs/run_white.toml"), "out/r.h5")
 
 The names below are re-exported lazily (PEP 562): ``import timesim`` loads no
 numerical module, so it neither imports numba nor compiles any kernel; each
@@ -16,40 +17,44 @@ from __future__ import annotations
 
 import importlib
 
-try:
-    from importlib.metadata import PackageNotFoundError, version as _dist_version
-
-    __version__ = _dist_version("timesim")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0+unknown"
+from timesim.version import __version__
 
 _EXPORTS = {
     # configuration
-    "load_config": "config", "config_from_dict": "config",
-    "Config": "params", "ModelParams": "params", "KernelSpec": "params",
-    "ActivitySpec": "params", "StiffnessSpec": "params", "NoiseSpec": "params",
-    "TuningSpec": "params", "NeelyKimParams": "params",
+    "load_config": "config.loader", "config_from_dict": "config.loader",
+    "Config": "config.specs", "ModelParams": "config.specs", "KernelSpec": "config.specs",
+    "ActivitySpec": "config.specs", "StiffnessSpec": "config.specs",
+    "NoiseSpec": "config.specs", "TuningSpec": "config.specs",
+    "AdaptationSpec": "config.specs", "NeelyKimParams": "config.neely_kim",
     # model
-    "design": "model", "Model": "model",
+    "design": "model.family", "Model": "model.family",
+    "noise_spectrum": "model.noise", "NoiseSpectrum": "model.noise",
     # eigen solver
-    "modes": "eigen", "stability": "eigen", "stability_fast": "eigen",
-    "uncoupled_eigenvalues": "eigen", "Modes": "eigen", "StabilitySummary": "eigen",
-    "FastStability": "eigen", "UncoupledModes": "eigen",
-    "neely_kim_modes": "neely_kim_modes", "NeelyKimModes": "neely_kim_modes",
-    # frequency domain
-    "transfer_function": "freqdomain", "tone_response": "freqdomain",
-    "mean_square_height": "freqdomain", "stability_criterion": "freqdomain",
-    "TransferFunction": "freqdomain", "ToneResponse": "freqdomain",
-    "MeanSquare": "freqdomain",
-    # noise, tuning, files
-    "noise_spectrum": "noise", "NoiseSpectrum": "noise",
-    "self_tune": "tuning", "TuningResult": "tuning",
-    "write_result": "io", "read_result": "io", "Result": "io",
+    "modes": "solvers.eigen", "stability": "solvers.eigen",
+    "stability_fast": "solvers.eigen", "uncoupled_eigenvalues": "solvers.eigen",
+    "Modes": "solvers.eigen", "StabilitySummary": "solvers.eigen",
+    "FastStability": "solvers.eigen", "UncoupledModes": "solvers.eigen",
+    "element_modes": "solvers.mode_analysis", "ElementModes": "solvers.mode_analysis",
+    # frequency domain and self-tuning
+    "transfer_function": "solvers.freqdomain", "tone_response": "solvers.freqdomain",
+    "mean_square_height": "solvers.freqdomain", "stability_criterion": "solvers.freqdomain",
+    "TransferFunction": "solvers.freqdomain", "ToneResponse": "solvers.freqdomain",
+    "MeanSquare": "solvers.freqdomain",
+    "self_tune": "solvers.tuning", "TuningResult": "solvers.tuning",
+    # time domain
+    "run": "timedomain.run", "resume": "timedomain.run", "info": "timedomain.run",
+    "RunResult": "timedomain.run",
+    "design_stepper": "timedomain.stepper", "init_state": "timedomain.stepper",
+    "run_segment": "timedomain.stepper", "member_generators": "timedomain.stepper",
+    "white_noise": "timedomain.stepper", "State": "timedomain.stepper",
+    "StepperCoeffs": "timedomain.stepper",
+    "design_adaptation": "timedomain.adaptation",
+    # files
+    "write_result": "files.results", "read_result": "files.results", "Result": "files.results",
 }
 
-_SUBMODULES = ("activity", "cli", "config", "eigen", "freqdomain", "io", "kernels",
-               "model", "neely_kim", "noise", "params", "quadrature", "statespace", "stepper",
-               "tuning")
+_SUBPACKAGES = ("commands", "config", "constants", "experiments", "files", "model",
+                "solvers", "timedomain", "validation")
 
 __all__ = sorted(_EXPORTS) + ["__version__"]
 
@@ -59,10 +64,10 @@ def __getattr__(name: str):
         value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
         globals()[name] = value
         return value
-    if name in _SUBMODULES:
+    if name in _SUBPACKAGES:
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'timesim' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS) | set(_SUBMODULES))
+    return sorted(set(globals()) | set(_EXPORTS) | set(_SUBPACKAGES))

@@ -32,22 +32,22 @@ from typing import Any, Callable
 
 # kind -> "module:function" (imported on use, so listing kinds compiles nothing)
 KINDS: dict[str, str] = {
-    "mode_structure": "timesim.experiments.spectral:mode_structure",
-    "phase_diagram": "timesim.experiments.phase:phase_diagram",
-    "ow_friction": "timesim.experiments.phase:ow_friction",
-    "all_eigenvalues": "timesim.experiments.spectral_more:all_eigenvalues",
-    "extended_vs_n": "timesim.experiments.spectral_more:extended_vs_n",
-    "kernel_variants": "timesim.experiments.spectral_more:kernel_variants",
-    "variant_modes": "timesim.experiments.spectral_more:variant_modes",
-    "tone_profiles": "timesim.experiments.spectral_response:tone_profiles",
-    "rms_vs_activity": "timesim.experiments.spectral_response:rms_vs_activity",
-    "self_tuning": "timesim.experiments.spectral_response:self_tuning",
-    "online_tuning": "timesim.experiments.timedomain:online_tuning",
-    "inactive_band_tuning": "timesim.experiments.timedomain:inactive_band_tuning",
-    "stiffness_noise_tuning": "timesim.experiments.timedomain:stiffness_noise_tuning",
-    "coloured_noise_tuning": "timesim.experiments.timedomain:coloured_noise_tuning",
-    "unstable_growth": "timesim.experiments.timedomain:unstable_growth",
-    "cochleagram": "timesim.experiments.timedomain:cochleagram",
+    "mode_structure": "timesim.experiments.eigenmodes:mode_structure",
+    "phase_diagram": "timesim.experiments.stability:phase_diagram",
+    "ow_friction": "timesim.experiments.stability:ow_friction",
+    "all_eigenvalues": "timesim.experiments.eigenmodes:all_eigenvalues",
+    "extended_vs_n": "timesim.experiments.eigenmodes:extended_vs_n",
+    "kernel_variants": "timesim.experiments.eigenmodes:kernel_variants",
+    "variant_modes": "timesim.experiments.eigenmodes:variant_modes",
+    "tone_profiles": "timesim.experiments.responses:tone_profiles",
+    "rms_vs_activity": "timesim.experiments.responses:rms_vs_activity",
+    "self_tuning": "timesim.experiments.responses:self_tuning",
+    "online_tuning": "timesim.experiments.online_tuning:online_tuning",
+    "inactive_band_tuning": "timesim.experiments.online_tuning:inactive_band_tuning",
+    "stiffness_noise_tuning": "timesim.experiments.online_tuning:stiffness_noise_tuning",
+    "coloured_noise_tuning": "timesim.experiments.online_tuning:coloured_noise_tuning",
+    "unstable_growth": "timesim.experiments.transients:unstable_growth",
+    "cochleagram": "timesim.experiments.transients:cochleagram",
 }
 
 RESERVED = ("kind", "figure", "title", "quick", "wall_time")
@@ -56,7 +56,7 @@ RESERVED = ("kind", "figure", "title", "quick", "wall_time")
 @dataclass(frozen=True)
 class ExperimentResult:
     """What a kind returns: datasets ``name -> (data, units[, description])`` as for
-    :func:`timesim.io.write_result`, scalar ``attrs`` and a JSON-able ``summary``."""
+    :func:`timesim.files.results.write_result`, scalar ``attrs`` and a JSON-able ``summary``."""
 
     datasets: dict
     attrs: dict = field(default_factory=dict)
@@ -107,7 +107,7 @@ class Experiment:
     title: str
     quick: bool
     wall_time: str
-    config: Any          # timesim.params.Config (with [experiment] removed)
+    config: Any          # timesim.config.specs.Config (with [experiment] removed)
     table: dict          # kind-specific options
 
     def default_out(self, results: Path = Path("out/experiments")) -> Path:
@@ -117,7 +117,7 @@ class Experiment:
 def load_experiment(path, *, quick: bool = False, overrides=()) -> Experiment:
     """Read an experiment file; ``quick`` applies its ``quick`` overrides first, then
     ``overrides`` (``section.key=value``, the experiment table included)."""
-    from ..config import apply_override, dump_toml, load_config
+    from timesim.config.loader import apply_override, dump_toml, load_config
 
     path = Path(path)
     try:
@@ -156,7 +156,7 @@ def kind_function(kind: str) -> Callable:
 def run_experiment(exp: Experiment, out, *, progress: Callable | None = None) -> dict:
     """Compute ``exp`` and write its HDF5 result to ``out``; returns the summary
     (the kind's, plus name, kind, quick, out and wall_s)."""
-    from ..io import resolved_config_text, write_result
+    from timesim.files.results import resolved_config_text, write_result
 
     options = Options(exp.table)
     t0 = time.perf_counter()

@@ -1,5 +1,5 @@
-"""Check 4 of :mod:`timesim.validate`: the online adaptation's steady state vs the
-spectral self-tuning fixed point (method and tolerances: :mod:`timesim.validate`)."""
+"""Check 4 of :mod:`timesim.validation.suite`: the online adaptation's steady state vs the
+spectral self-tuning fixed point (method and tolerances: :mod:`timesim.validation.suite`)."""
 from __future__ import annotations
 
 import math
@@ -8,41 +8,42 @@ from dataclasses import replace
 
 import numpy as np
 
-from .common import N_SIGMA, Check, _Chain, _rng, _skip, _where, _worst
+from timesim.validation.common import N_SIGMA, Check, Chain, check_rng, skipped_check, where_text, worst_point_check
 
-def _check_adaptation(model, cfg, spectrum, seed, quick, budget, progress):
+def check_adaptation(model, cfg, spectrum, seed, quick, budget, progress):
+    """Check 4: [Check] of the online rule held at the spectral fixed point C_50 (white
+    noise ``spectrum``), or a skipped check when the model at C_50 is unstable."""
     try:
-        from ..adaptation import design_adaptation
-        from ..params import AdaptationSpec
+        from timesim.timedomain.adaptation import design_adaptation
+        from timesim.config.specs import AdaptationSpec
     except ImportError as e:  # pragma: no cover - module missing
-        return [_skip("adaptation steady state", f"timesim.adaptation unavailable ({e})")]
-    from ..activity import cancelling_activity
-    from ..freqdomain import mean_square_height
-    from ..stepper import design_stepper, init_state, member_generators, run_segment, white_noise
-    from ..tuning import self_tune
+        return [skipped_check("adaptation steady state", f"timesim.timedomain.adaptation unavailable ({e})")]
+    from timesim.model.activity import cancelling_activity
+    from timesim.solvers.freqdomain import mean_square_height
+    from timesim.timedomain.stepper import design_stepper, init_state, member_generators, run_segment, white_noise
+    from timesim.solvers.tuning import self_tune
 
     C50, _ = cancelling_activity(model.K, model.xi, model.terms, model.x, 0.5)
     mref = model.with_activity(C50)
     co = design_stepper(mref, cfg.simulation.dt)
-    chain = _Chain(mref, co, sigma=spectrum.sigma)
+    chain = Chain(mref, co, sigma=spectrum.sigma)
     if chain.max_multiplier() >= 1:
-        return [_skip("adaptation steady state", "the model at C_50 is unstable")]
+        return [skipped_check("adaptation steady state", "the model at C_50 is unstable")]
     tol_q = 1e-4 if quick else 1e-5
     ms = mean_square_height(mref, spectrum, tol=tol_q)
     h0 = np.sqrt(ms.value)
     # certify: C_50 is the fixed point of the spectral self-tuning for the profile h0
-    tcfg = replace(mref.config, tuning=replace(mref.config.tuning, profile=tuple(h0),
-                                              tol=max(2 * ms.rel_error.max(), 1e-12)))
-    tuned = self_tune(replace(mref, config=tcfg), spectrum=spectrum, quad_tol=tol_q)
+    tspec = replace(cfg.tuning, profile=tuple(h0), tol=max(2 * ms.rel_error.max(), 1e-12))
+    tuned = self_tune(mref, tspec, spectrum, quad_tol=tol_q)
     tau = chain.tau_int()
     dt = co.dt
     k_avg, k_a = (10, 5) if quick else (20, 10)
     tau_avg = k_avg * float(tau.max())
     tau_a = k_a * tau_avg
     # clamp C / C_100 to [1 - U_MAX, 0.9], i.e. the net friction u = 1 - C/C_100 to
-    # [0.1, U_MAX] (tuning.U_MAX): on coarse grids <h^2> at the apex-most points hardly
+    # [0.1, U_MAX] (config.specs.U_MAX): on coarse grids <h^2> at the apex-most points hardly
     # depends on their own C, so C random-walks there and would reach u < 0 (unstable)
-    from ..tuning import U_MAX
+    from timesim.solvers.tuning import U_MAX
     spec = AdaptationSpec(enabled=True, profile=tuple(h0), tau_a=tau_a, tau_avg=tau_avg,
                           scaled=cfg.adaptation.scaled, clamp=(1.0 - U_MAX, 0.9))
     ad = design_adaptation(mref, spec, h0=h0)
@@ -54,7 +55,7 @@ def _check_adaptation(model, cfg, spectrum, seed, quick, budget, progress):
     chunk = max(1, n_stat // n_snap)
     n_stat = chunk * n_snap
     gens = member_generators(seed + 7, M)
-    X0, _ = chain.draw(_rng(seed + 7, 10_000), M)
+    X0, _ = chain.draw(check_rng(seed + 7, 10_000), M)
     st = init_state(co, n_members=M, X0=X0, C=mref.C)
     st = st._replace(msq=ad.initial_msq(M))
     kc = ad.coeffs(dt)
@@ -117,9 +118,9 @@ def _check_adaptation(model, cfg, spectrum, seed, quick, budget, progress):
             f"C_mean/C_ref - 1 in {dC[act].min():.3g}..{dC[act].max():.3g} (not a check: "
             f"<h^2> depends weakly on C on coarse grids, so C wanders); C clamped to "
             f"u = 1 - C/C_100 in [0.1, {U_MAX:g}], at the clamp in a snapshot at "
-            f"{int(at_clamp.sum())} point(s){_where(model.x, at_clamp)}; time-domain "
+            f"{int(at_clamp.sum())} point(s){where_text(model.x, at_clamp)}; time-domain "
             f"<h^2>/h0^2 - 1 in {td[act].min():.3g}..{td[act].max():.3g}")
-    c1 = _worst("adaptation steady state: spectral <h^2>(C_mean) / h0^2",
+    c1 = worst_point_check("adaptation steady state: spectral <h^2>(C_mean) / h0^2",
                 Fbar.value[act] / h02[act], np.ones(act.sum()), tol[act], "1", note,
                 model.x[act], C_mean=Cbar[act], C_ref=mref.C[act])
     return [c1]

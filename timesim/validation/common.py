@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-P_REF = 20e-6          # Pa, 0 dB SPL
 N_SIGMA = 4.0          # standard errors per tolerance
 U_ROUND = np.finfo(float).eps / 2
 
@@ -38,9 +37,11 @@ class Check:
 
     @property
     def status(self) -> str:
+        """The table's status: pass, FAIL or skipped."""
         return "skipped" if self.skipped else ("pass" if self.passed else "FAIL")
 
     def as_dict(self, details: bool = True) -> dict:
+        """The check as a JSON-ready dict (with ``details``, the per-point arrays)."""
         d = {"name": self.name, "status": self.status, "passed": self.passed,
              "skipped": self.skipped, "measured": self.measured, "expected": self.expected,
              "tolerance": self.tolerance, "unit": self.unit, "note": self.note}
@@ -49,11 +50,12 @@ class Check:
         return d
 
 
-def _skip(name: str, note: str) -> Check:
+def skipped_check(name: str, note: str) -> Check:
+    """A check that could not run; ``note`` says why."""
     return Check(name, math.nan, math.nan, math.nan, True, note, skipped=True)
 
 
-def _worst(name, measured, expected, tol, unit, note, x=None, report_at=None, **extra):
+def worst_point_check(name, measured, expected, tol, unit, note, x=None, report_at=None, **extra):
     """Check over a profile (passes if every point does), reported at the point of
     largest |dev| / tol, or at index ``report_at`` (the worst one is then in the note)."""
     measured, expected, tol = (np.asarray(a, float) for a in (measured, expected, tol))
@@ -78,15 +80,15 @@ def _worst(name, measured, expected, tol, unit, note, x=None, report_at=None, **
 
 # --------------------------------------------------------------------------- dense chain
 
-class _Chain:
+class Chain:
     """Dense one-step map of the stepped chain (validation only), in the rescaled state
-    of :func:`timesim.statespace.state_scaling` (Y = X / T), optionally augmented by the
+    of :func:`timesim.solvers.statespace.state_scaling` (Y = X / T), optionally augmented by the
     Cayley-stepped noise-shaping filter: Z' = A Z + B W, W ~ N(0, sigma^2 dt) the step
     integral of the driving white noise."""
 
     def __init__(self, model, co, filt=None, sigma=None):
-        from ..statespace import layout, state_scaling
-        from ..stepper import transition_matrices
+        from timesim.solvers.statespace import layout, state_scaling
+        from timesim.timedomain.stepper import transition_matrices
 
         A, Bw = transition_matrices(co)
         T = state_scaling(model)
@@ -126,6 +128,7 @@ class _Chain:
         return self._P
 
     def max_multiplier(self) -> float:
+        """Largest |mu| over the eigenvalues of A (>= 1: no stationary state)."""
         return float(np.abs(self.eig[0]).max())
 
     def draw(self, rng, M: int):
@@ -162,7 +165,8 @@ class _Chain:
         return (1.0 + 2.0 * s / R0 ** 2) * self.dt
 
 
-def _where(x, mask) -> str:
+def where_text(x, mask) -> str:
+    """`` (x = a, b, ... mm)`` for the first six positions where ``mask`` holds; "" if none."""
     idx = np.flatnonzero(mask)
     if idx.size == 0:
         return ""
@@ -170,5 +174,6 @@ def _where(x, mask) -> str:
         (" ..." if idx.size > 6 else "") + " mm)"
 
 
-def _rng(seed: int, key: int):
+def check_rng(seed: int, key: int):
+    """PCG64 generator of ``SeedSequence(seed, spawn_key=(key,))`` (stationary draws)."""
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(key,))))

@@ -1,18 +1,20 @@
-"""Check 2 of :mod:`timesim.validate`: free response from eigenvectors vs the
-discrete rates (method and tolerances: the module doc of :mod:`timesim.validate`)."""
+"""Check 2 of :mod:`timesim.validation.suite`: free response from eigenvectors vs the
+discrete rates (method and tolerances: :mod:`timesim.validation.suite`, docs/validation.md)."""
 from __future__ import annotations
 
 import numpy as np
 
-from ..params import TWO_PI
-from .common import N_SIGMA, U_ROUND, Check, _skip
+from timesim.constants import TWO_PI
+from timesim.validation.common import N_SIGMA, U_ROUND, Check, skipped_check
 
 MAX_DECAY = 10.0  # e-folds of the fitted mode, at most, in a free-response fit
 
 
-def _check_free_response(model, co, chain, budget, progress):
-    from ..statespace import jacobian
-    from ..stepper import discrete_rate, init_state, run_segment
+def check_free_response(model, co, chain, budget, progress):
+    """Check 2: frequency and decay-rate checks for up to three localized and three
+    extended modes, each started on Re(v) of its eigenvector."""
+    from timesim.solvers.statespace import jacobian
+    from timesim.timedomain.stepper import discrete_rate, init_state, run_segment
 
     dt = co.dt
     J, _, _ = jacobian(model)
@@ -31,7 +33,7 @@ def _check_free_response(model, co, chain, budget, progress):
     ext = osc[lam[osc].imag <= wl]
     loc = osc[lam[osc].imag > wl]
     pick = []
-    L = model.config.model.L
+    L = model.params.L
     for frac in (0.2, 0.5, 0.8):
         if loc.size:
             w = np.interp(frac * L, model.x, model.w_res)
@@ -98,5 +100,5 @@ def _check_free_response(model, co, chain, budget, progress):
             f"continuous {meas.real / lj.real - 1:.3g})", "1/s"))
         progress(f"free response {kind} {f_c:.4g} Hz done")
     if not pick:
-        checks.append(_skip("free response", "no oscillating modes found"))
+        checks.append(skipped_check("free response", "no oscillating modes found"))
     return checks

@@ -1,6 +1,7 @@
-"""Checks 1 and 5 of :mod:`timesim.validate` (one noise run serves both): the
+"""Checks 1 and 5 of :mod:`timesim.validation.suite` (one noise run serves both): the
 mean-square profile vs the frequency integral and Welch PSDs vs the exact
-expectation of the estimator (method and tolerances: :mod:`timesim.validate`)."""
+expectation of the estimator (method and tolerances: :mod:`timesim.validation.suite`,
+docs/validation.md)."""
 from __future__ import annotations
 
 import math
@@ -8,8 +9,8 @@ import time
 
 import numpy as np
 
-from ..params import TWO_PI
-from .common import N_SIGMA, Check, _rng, _skip, _worst
+from timesim.constants import TWO_PI
+from timesim.validation.common import N_SIGMA, Check, check_rng, skipped_check, worst_point_check
 
 def _hann_dtft(nu, L):
     """W(nu) = sum_{t<L} w_t exp(-2 pi i nu t / L), periodic Hann w_t = sin^2(pi t / L)."""
@@ -57,8 +58,8 @@ def _panel_nodes(edges):
 def _psd_grid(model, spectrum, dt, idx, f_top, T_seg, lam):
     """Nodes f (Hz), weights, S_c(f) (two-sided, per point in idx) on [0, f_top] for two
     panel sets (the second bisects the first), resolving the kernel and every peak."""
-    from ..freqdomain import transfer_function
-    from ..stepper import discrete_rate, warped_frequency
+    from timesim.solvers.freqdomain import transfer_function
+    from timesim.timedomain.stepper import discrete_rate, warped_frequency
 
     edges = [np.arange(0.0, f_top + 1e-9 / T_seg, 0.25 / T_seg)]
     ld = np.asarray(discrete_rate(lam[lam.imag > 0], dt))
@@ -88,8 +89,8 @@ def _psd_grid(model, spectrum, dt, idx, f_top, T_seg, lam):
 def _s_max_above(model, spectrum, dt, idx, lam, f_lo):
     """Largest S_c (two-sided) above f_lo (Hz) up to Nyquist, per point: on the warped
     peak centres there and a log grid (bounds what lies beyond the frequency grid)."""
-    from ..freqdomain import transfer_function
-    from ..stepper import discrete_rate, warped_frequency
+    from timesim.solvers.freqdomain import transfer_function
+    from timesim.timedomain.stepper import discrete_rate, warped_frequency
 
     ld = np.asarray(discrete_rate(lam[lam.imag > 0], dt))
     w_lo, w_hi = TWO_PI * f_lo, 0.999 * np.pi / dt
@@ -203,16 +204,19 @@ def _bands(model, idx, T_seg, L, n_bands):
     return out
 
 
-def _noise_checks(label, model, co, chain, spectrum, filt, seed, key, quick, budget,
+def noise_checks(label, model, co, chain, spectrum, filt, seed, key, quick, budget,
                   progress):
+    """Checks 1 and 5 for one noise ``spectrum`` (``filt``: its shaping filter, None for
+    white): [mean-square check, one PSD check per position]; ``key`` separates the
+    random streams of the runs."""
     from scipy.signal import welch
     from scipy.stats import chi2, norm as normal
 
-    from ..freqdomain import mean_square_height
-    from ..stepper import init_state, member_generators, run_segment, white_noise
+    from timesim.solvers.freqdomain import mean_square_height
+    from timesim.timedomain.stepper import init_state, member_generators, run_segment, white_noise
 
     if filt is not None:
-        from ..inputs import shape_noise
+        from timesim.timedomain.inputs import shape_noise
     dt = co.dt
     N = model.N
     M = budget["members"]
@@ -235,10 +239,10 @@ def _noise_checks(label, model, co, chain, spectrum, filt, seed, key, quick, bud
     n_batches = n_chunks // batch_chunks
     n_chunks = n_batches * batch_chunks
     x = model.x
-    L_m = model.config.model.L
+    L_m = model.params.L
     idx = np.unique([int(np.argmin(np.abs(x - f * L_m))) for f in (0.2, 0.5, 0.8)])
     gens = member_generators(seed + key, M)
-    X0, xf = chain.draw(_rng(seed + key, 10_000), M)
+    X0, xf = chain.draw(check_rng(seed + key, 10_000), M)
     st = init_state(co, n_members=M, X0=X0)
     sigma = spectrum.sigma
     bsum = np.zeros((n_batches, N - 1, M))
@@ -283,7 +287,7 @@ def _noise_checks(label, model, co, chain, spectrum, filt, seed, key, quick, bud
         how = (f"batches would be shorter than 20 tau_int = {20 * tau.max():.3g} s within "
                f"the budget: stderr from the exact effective sample count n_eff")
     tol = N_SIGMA * se_used + ms.rel_error * ms.value
-    chk1 = _worst(
+    chk1 = worst_point_check(
         f"mean square <h^2>(x), {label}", mean, ms.value, tol, "m^2",
         f"start: exact stationary draw of the chain (no burn-in); {M} members x "
         f"{T_run:.3g} s; {how}; min n_eff = {n_eff.min():.3g}; batch/model stderr ratio "
@@ -295,7 +299,7 @@ def _noise_checks(label, model, co, chain, spectrum, filt, seed, key, quick, bud
     K = n_chunks * (chunk // L)
     psd = psd / n_chunks                                     # mean over segments, per member
     bands = _bands(model, idx, T_seg, L, 8 if quick else 12)
-    from ..statespace import jacobian
+    from timesim.solvers.statespace import jacobian
     lam = np.linalg.eigvals(jacobian(model)[0])
     t1 = time.perf_counter()
     expect = _psd_expectation(model, spectrum, chain, idx, bands, L, K, M, lam)
@@ -319,7 +323,7 @@ def _noise_checks(label, model, co, chain, spectrum, filt, seed, key, quick, bud
             rel = err / E
             rows.append((bins, r, lo - rel, hi + rel, nu, E, est))
         if not rows:
-            checks.append(_skip(f"PSD at x = {x[i] * 1e3:.3g} mm, {label}",
+            checks.append(skipped_check(f"PSD at x = {x[i] * 1e3:.3g} mm, {label}",
                                 "no band with a grid/tail error below 1% of the expectation"))
             continue
         score = [max((r - 1) / (hi - 1), (1 - r) / (1 - lo)) for _, r, lo, hi, *_ in rows]

@@ -1,19 +1,23 @@
-"""Check 3 of :mod:`timesim.validate`: pure-tone steady state vs the transfer function
-at the warped frequency (method and tolerances: :mod:`timesim.validate`)."""
+"""Check 3 of :mod:`timesim.validation.suite`: pure-tone steady state vs the transfer
+function at the warped frequency (method and tolerances: :mod:`timesim.validation.suite`,
+docs/validation.md)."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from ..params import TWO_PI
-from .common import P_REF, U_ROUND, _worst
+from timesim.constants import TWO_PI
+from timesim.constants import P_REF
+from timesim.validation.common import U_ROUND, worst_point_check
 
-def _check_tone(model, co, chain, freq_hz, level_db, ramp_s, budget, progress):
-    from ..freqdomain import transfer_function
-    from ..inputs import ramp
-    from ..statespace import jacobian
-    from ..stepper import init_state, run_segment, warped_frequency
+def check_tone(model, co, chain, freq_hz, level_db, ramp_s, budget, progress):
+    """Check 3: [amplitude profile, phase profile] of a ``freq_hz`` tone at ``level_db``
+    dB SPL, ramped on over ``ramp_s`` s, from rest."""
+    from timesim.solvers.freqdomain import transfer_function
+    from timesim.timedomain.inputs import ramp
+    from timesim.solvers.statespace import jacobian
+    from timesim.timedomain.stepper import init_state, run_segment, warped_frequency
 
     dt = co.dt
     N = model.N
@@ -77,12 +81,12 @@ def _check_tone(model, co, chain, freq_hz, level_db, ramp_s, budget, progress):
             f"{rnd.max() / np.abs(ref).max():.2g} of the peak; H at the unwarped "
             f"frequency differs by {dev_raw:.3g} of the peak")
     peak = int(np.argmax(np.abs(ref)))
-    c_amp = _worst(f"tone {freq_hz:.6g} Hz: amplitude profile", np.abs(meas), np.abs(ref), tol,
+    c_amp = worst_point_check(f"tone {freq_hz:.6g} Hz: amplitude profile", np.abs(meas), np.abs(ref), tol,
                    "m", note, x, report_at=peak)
     good = tol < 0.5 * np.abs(ref)
     ph_tol = np.arcsin(np.minimum(1.0, tol[good] / np.abs(ref[good])))
     dph = np.angle(meas[good] / ref[good])
-    c_ph = _worst(f"tone {freq_hz:.6g} Hz: phase profile", np.angle(ref[good]) + dph,
+    c_ph = worst_point_check(f"tone {freq_hz:.6g} Hz: phase profile", np.angle(ref[good]) + dph,
                   np.angle(ref[good]), ph_tol, "rad",
                   f"{good.sum()} points where the amplitude exceeds twice its tolerance",
                   x[good], report_at=int(np.argmax(np.abs(ref[good]))))

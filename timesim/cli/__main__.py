@@ -1,0 +1,5 @@
+import sys
+
+from timesim.cli.main import main
+
+sys.exit(main())

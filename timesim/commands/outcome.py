@@ -1,0 +1,34 @@
+"""What every command returns, and the one failure it may raise."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+class CommandError(Exception):
+    """A clean, one-line failure with an exit status."""
+
+    def __init__(self, message: str, status: int = 2):
+        super().__init__(message)
+        self.status = status
+
+
+@dataclass(frozen=True, eq=False)
+class Outcome:
+    """What a command computes from a config: its JSON ``summary`` (SI units, the key
+    names carry them), the exit ``status``, and the ``datasets`` (name -> (data,
+    units, description)) and ``attrs`` of the result file of ``kind``."""
+
+    summary: dict
+    status: int
+    kind: str
+    datasets: dict = field(default_factory=dict)
+    attrs: dict = field(default_factory=dict)
+
+
+def model_datasets(model) -> dict:
+    """The datasets every result file of a designed model holds: x, w_res, C."""
+    return {
+        "x": (model.x, "m", "BM positions x_1..x_{N-1}"),
+        "w_res": (model.w_res, "rad/s", "resonance with activity, Re Z(x, w_res) = 0"),
+        "C": (model.C, "1", "hair-cell strength C(x)"),
+    }

@@ -1,0 +1,36 @@
+"""``tone``: the steady-state BM response to a pure tone in the ear canal."""
+from __future__ import annotations
+
+import numpy as np
+
+from timesim.commands.outcome import Outcome, model_datasets
+from timesim.constants import TWO_PI
+from timesim.model import design
+from timesim.solvers.eigen import predicted_peak_x
+from timesim.solvers.freqdomain import tone_response
+
+
+def compute_tone(cfg, *, freq: float, level: float = 0.0) -> Outcome:
+    """Response to a tone of ``freq`` Hz at ``level`` dB SPL (re 20 uPa RMS)."""
+    model = design(cfg)
+    t = tone_response(model, freq, level_db_spl=level)
+    i = int(np.argmax(t.amplitude))
+    summary = {
+        "command": "tone",
+        "N": model.N,
+        "freq_hz": freq,
+        "level_db_spl": level,
+        "x_m": t.x,
+        "amplitude_m": t.amplitude,
+        "phase_rad": t.phase,
+        "peak_x_m": t.x[i],
+        "peak_amplitude_m": t.amplitude[i],
+        "place_x_m": float(predicted_peak_x(model, TWO_PI * freq)),
+    }
+    sets = model_datasets(model) | {
+        "amplitude": (t.amplitude, "m", "peak BM displacement"),
+        "phase": (t.phase, "rad", "phase of h relative to P_ec, unwrapped along x"),
+        "freq": (freq, "Hz", "tone frequency"),
+        "level": (level, "dB SPL", "tone level re 20 uPa RMS"),
+    }
+    return Outcome(summary, 0, "tone", sets)

@@ -1,0 +1,160 @@
+"""HDF5 result files: datasets with units, the config that produced them, the version.
+
+Layout of a file written by :func:`write_result` (all names at the root)::
+
+    /config                 scalar UTF-8 string: the effective TOML (Config.text:
+                            the file with the --set overrides applied)
+    /config_resolved        scalar UTF-8 string: every key with its value, defaults
+                            included (:func:`resolved_config_text`), when given
+    /<name>                 one dataset per quantity, attribute ``units`` (SI, "1" if
+                            dimensionless), optional attribute ``description``
+    root attributes         timesim_version, kind (the command, e.g. "modes"),
+                            created_utc (ISO 8601), plus any caller metadata
+
+Arrays of at least ``CHUNK_MIN_SIZE`` elements are chunked and gzip-compressed;
+small ones and scalars are stored contiguously. Complex arrays are stored as
+HDF5 compound (r, i), which h5py reads back as complex. Per-BM-point arrays
+have length N - 1 (points x_1 .. x_{N-1}); time-like axes come first.
+
+A dataset named ``C`` (1, one value per BM point) can be read back as an
+activity profile: ``[activity] type = "profile", path = "file.h5"``. The datasets
+of each command: docs/files.md (Result files).
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+CHUNK_MIN_SIZE = 4096   # elements; smaller arrays are stored contiguously
+GZIP_LEVEL = 4
+
+
+def _version() -> str:
+    from timesim.version import __version__
+    return __version__
+
+
+def write_dataset(group, name: str, data, units: str, *, description: str | None = None):
+    """Write ``data`` as dataset ``name`` of ``group`` (an h5py File or Group).
+
+    ``units`` is required (use "1" for dimensionless, "" only for labels/flags);
+    arrays with at least ``CHUNK_MIN_SIZE`` elements are chunked and gzip-compressed.
+    """
+    if not isinstance(units, str):
+        raise ValueError(f"write_dataset({name!r}): units must be a string, got {units!r}")
+    arr = np.asarray(data)
+    if arr.dtype.kind in "OU":
+        raise ValueError(f"write_dataset({name!r}): only numeric or boolean arrays; "
+                         "store text as an attribute")
+    opts = {}
+    if arr.ndim >= 1 and arr.size >= CHUNK_MIN_SIZE:
+        opts = dict(chunks=True, compression="gzip", compression_opts=GZIP_LEVEL,
+                    shuffle=True)
+    ds = group.create_dataset(name, data=arr, **opts)
+    ds.attrs["units"] = units
+    if description:
+        ds.attrs["description"] = description
+    return ds
+
+
+def _attr_value(v):
+    if v is None:
+        return "none"
+    if isinstance(v, (bool, np.bool_)):
+        return np.bool_(v)
+    if isinstance(v, (list, tuple)):
+        return np.asarray(v)
+    return v
+
+
+def resolved_config_text(config) -> str:
+    """TOML of every field of a :class:`~timesim.config.specs.Config`, defaults included
+    (unset optional keys left out); ``load_config(text=...)`` gives the same Config."""
+    from timesim.config.loader import SECTIONS, dump_toml
+
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(e) for k, e in v.items() if e is not None}
+        if isinstance(v, tuple):
+            return list(v)
+        return v
+
+    skip = {"kernel", "activity", "stiffness"} if config.model.family == "neely_kim" else set()
+    return dump_toml({name: clean(dataclasses.asdict(getattr(config, name)))
+                      for name in SECTIONS if name not in skip})
+
+
+def write_result(path, kind: str, config_text: str,
+                 datasets: Mapping[str, tuple], *, attrs: Mapping | None = None,
+                 config_resolved: str | None = None) -> Path:
+    """Create (overwrite) the HDF5 file ``path`` with the layout of the module doc.
+
+    ``datasets`` maps a name to ``(data, units)`` or ``(data, units, description)``;
+    ``attrs`` holds scalar metadata (str, number, bool; None is stored as "none").
+    """
+    import h5py
+
+    path = Path(path)
+    with h5py.File(path, "w") as f:
+        f.attrs["timesim_version"] = _version()
+        f.attrs["kind"] = kind
+        f.attrs["created_utc"] = _dt.datetime.now(_dt.timezone.utc).isoformat(
+            timespec="seconds")
+        for k, v in (attrs or {}).items():
+            f.attrs[k] = _attr_value(v)
+        text = h5py.string_dtype("utf-8")
+        f.create_dataset("config", data=config_text, dtype=text)
+        if config_resolved is not None:
+            f.create_dataset("config_resolved", data=config_resolved, dtype=text)
+        for name, spec in datasets.items():
+            if not 2 <= len(spec) <= 3:
+                raise ValueError(f"write_result: dataset {name!r} needs (data, units) or "
+                                 "(data, units, description)")
+            write_dataset(f, name, *spec[:2], description=spec[2] if len(spec) == 3 else None)
+    return path
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """What :func:`read_result` returns: arrays by name, their units, root metadata."""
+
+    data: dict = field(default_factory=dict)    # name -> np.ndarray (0-d for scalars)
+    units: dict = field(default_factory=dict)   # name -> units string
+    attrs: dict = field(default_factory=dict)   # root attributes
+    config: str = ""                            # effective TOML text
+    config_resolved: str = ""                   # all keys, defaults included
+
+    def __getitem__(self, name):
+        return self.data[name]
+
+    def __contains__(self, name):
+        return name in self.data
+
+
+def _decode(v):
+    if isinstance(v, bytes):
+        return v.decode("utf-8")
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def read_result(path) -> Result:
+    """Read every root dataset of a file from :func:`write_result` into memory."""
+    import h5py
+
+    data, units = {}, {}
+    with h5py.File(path, "r") as f:
+        attrs = {k: _decode(v) for k, v in f.attrs.items()}
+        texts = {k: _decode(f[k][()]) if k in f else "" for k in ("config", "config_resolved")}
+        for name, obj in f.items():
+            if name in texts or not isinstance(obj, h5py.Dataset):
+                continue
+            data[name] = obj[()]
+            units[name] = _decode(obj.attrs.get("units", ""))
+    return Result(data, units, attrs, texts["config"], texts["config_resolved"])

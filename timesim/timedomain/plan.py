@@ -1,0 +1,222 @@
+"""Designed time-domain run (:mod:`timesim.timedomain.run`): model, stepper, input,
+adaptation, schedule in steps, blow-up threshold and the run file's layout."""
+from __future__ import annotations
+
+import numpy as np
+
+from timesim.constants import TWO_PI
+
+from timesim.config.specs import Config
+
+CHUNK_STEPS = 2048          # steps per kernel call at most
+TRACE_NONE = "none"
+
+
+def _steps(value_s: float, dt: float, what: str, minimum: int = 1) -> int:
+    n = int(round(value_s / dt))
+    if n < minimum:
+        raise ValueError(f"{what} = {value_s:g} s: shorter than {minimum} step(s) of "
+                         f"dt = {dt:g} s")
+    return n
+
+
+def stored_config(config: Config, stored: dict) -> Config:
+    """``config`` of a run file, self-contained: an activity profile read from an HDF5
+    file (``[activity] path``, relative to the working directory) is replaced by the run
+    file's C0, so that resume and info need neither that file nor the same directory.
+    (C0 is the designed C of that profile, which designs to itself: bit-identical.)"""
+    from dataclasses import replace
+
+    if config.activity.path is None or "C0" not in stored:
+        return config
+    C0 = tuple(float(v) for v in np.asarray(stored["C0"]))
+    return replace(config, activity=replace(config.activity, path=None, profile=C0))
+
+
+def stepper_threads(sim) -> int:
+    """Threads requested from the stepper by ``[simulation] threads`` (0: all numba threads,
+    i.e. NUMBA_NUM_THREADS, default the core count); run_segment further caps it at the
+    ensemble size and at numba.get_num_threads(). Results do not depend on it."""
+    import numba
+
+    return sim.threads if sim.threads > 0 else numba.config.NUMBA_NUM_THREADS
+
+
+class RunPlan:
+    """Designed run: model, stepper, input, adaptation, schedule, file layout.
+
+    Schedule in global steps (stored in the run file's attributes, so a resumed run
+    keeps it): ``n_end``, ``n_burn``, ``n_batch``, ``n_rec`` (record interval),
+    ``n_ckpt``, ``chunk`` (steps per kernel call at most), ``n_freeze`` (None: never).
+    ``threshold`` (m): |h| counted as blow-up; ``passive`` (m, (n_bm,)): passive RMS
+    height for the configured noise, or None; ``trace_idx``: BM indices n - 1 of the
+    traces, or None.
+    """
+
+    def __init__(self, config: Config, *, waveform=None, stored: dict | None = None,
+                 attrs: dict | None = None):
+        from timesim.timedomain.adaptation import design_adaptation, passive_rms
+        from timesim.timedomain.inputs import make_input
+        from timesim.model import design
+        from timesim.timedomain.stepper import design_stepper
+
+        self.cfg = config = stored_config(config, stored or {})
+        sim, outp = config.simulation, config.output
+        self.model = model = design(config)
+        self.dt = dt = sim.dt
+        self.M = sim.ensemble
+        self.threads = stepper_threads(sim)
+        self.co = design_stepper(model, dt)
+        stored = stored or {}
+        self.plan = make_input(config.input, config.noise, dt, waveform=waveform,
+                               table=stored.get("input_table"))
+        ad = config.adaptation
+        need_passive = (self.plan.has_noise and sim.max_height == 0) or \
+            (ad.enabled and ad.profile is None)
+        self.passive = stored.get("passive_rms")
+        if self.passive is None and need_passive:
+            from timesim.model.noise import noise_spectrum
+            self.passive = passive_rms(model, self.plan.spectrum or
+                                       noise_spectrum(config.noise))
+        self.adapt = None
+        if ad.enabled:
+            self.adapt = design_adaptation(model, ad, h0=stored.get("h0"),
+                                           C_100=stored.get("C_100"), passive=self.passive)
+        # schedule (stored in the file: a resumed run keeps it even with another --until)
+        a = attrs or {}
+        self.n_end = int(a.get("end_step", _steps(sim.duration, dt, "SimulationSpec.duration")))
+        self.n_burn = int(a.get("burn_in_steps", _steps(sim.burn_in, dt, "burn_in", 0)))
+        if "batch_steps" in a:
+            self.n_batch = int(a["batch_steps"])
+        elif outp.batch > 0:
+            self.n_batch = _steps(outp.batch, dt, "OutputSpec.batch")
+        else:
+            self.n_batch = max(1, (self.n_end - self.n_burn) // 32)
+        self.n_rec = int(a.get("record_steps",
+                               _steps(outp.record_every, dt, "OutputSpec.record_every")))
+        self.n_ckpt = int(a.get("checkpoint_steps",
+                                _steps(config.checkpoint.every, dt, "CheckpointSpec.every")))
+        self.chunk = int(a.get("chunk_steps", CHUNK_STEPS))
+        self.n_freeze = self.adapt.freeze_step(dt) if self.adapt is not None else None
+        self.trace_idx = self._trace_index(outp.traces)
+        self.threshold = float(stored["threshold"]) if "threshold" in stored \
+            else self._threshold()
+        if self.adapt is not None:
+            self.ad_on = self.adapt.coeffs(dt)
+            self.ad_off = self.adapt.coeffs(dt, frozen=True)
+
+    # ------------------------------------------------------------------ design helpers
+    def _trace_index(self, traces):
+        x = self.model.x
+        if isinstance(traces, str):
+            return None if traces == TRACE_NONE else np.arange(x.size)
+        dx = self.model.dx
+        idx = []
+        for j, xv in enumerate(traces):
+            if not x[0] - dx / 2 <= xv <= x[-1] + dx / 2:
+                raise ValueError(f"OutputSpec.traces[{j}] = {xv}: outside the BM points "
+                                 f"x_1 .. x_{{N-1}} = {x[0]:.4g} .. {x[-1]:.4g} m")
+            idx.append(int(np.argmin(np.abs(x - xv))))
+        return np.unique(idx)
+
+    def _threshold(self) -> float:
+        sim = self.cfg.simulation
+        if sim.max_height > 0:
+            return sim.max_height
+        ref = 0.0
+        if self.plan.has_noise:
+            ref = float(np.max(self.passive))
+        if self.cfg.input.type != "noise":
+            from timesim.solvers.freqdomain import transfer_function
+
+            passive = self.model.with_activity(np.zeros_like(self.model.C))
+            w = np.geomspace(TWO_PI * 1.0, 2.0 * float(np.max(self.model.w_pas)), 600)
+            gain = float(np.abs(transfer_function(passive, w).h).max())
+            ref = max(ref, gain * self.plan.peak_pressure())
+        if self.adapt is not None:
+            ref = max(ref, float(np.max(self.adapt.h0)))
+        if not ref > 0:
+            raise ValueError("cannot set an automatic blow-up threshold for a silent input; "
+                             "set [simulation] max_height (m)")
+        return sim.blowup_factor * ref
+
+    # ------------------------------------------------------------------ file layout
+    def series_layout(self) -> dict:
+        """Extendable series of the run file: name -> (row shape, dtype, units,
+        description)."""
+        Nm, M = self.model.x.size, self.M
+        s = {"batch_t": ((), np.float64, "s", "end time of each statistics batch"),
+             "batch_mean_square": ((Nm, M), np.float64, "m^2",
+                                   "batch mean of h_n^2 per member (batches of batch_steps)")}
+        if self.trace_idx is not None:
+            dt = np.float32 if self.cfg.output.float32 else np.float64
+            s["trace_t"] = ((), np.float64, "s", "time of each recorded trace row")
+            s["trace_h"] = ((self.trace_idx.size, M), dt, "m",
+                            "BM displacement h at static/trace_x, per member")
+        if self.adapt is not None:
+            s["adapt_t"] = ((), np.float64, "s", "time of each recorded C, msq row")
+            s["C"] = ((Nm, M), np.float64, "1", "hair-cell strength C(x, t) per member")
+            s["msq"] = ((Nm, M), np.float64, "m^2",
+                        "running mean square m(x, t) (EMA of h^2, tau_avg) per member")
+        return s
+
+    def slot_layout(self) -> dict:
+        """Checkpoint slot contents: name -> (shape, dtype, units, description)."""
+        Nm, M = self.model.x.size, self.M
+        co = self.co
+        s = {"X": ((co.n_points, co.per_point, M), np.float64, "SI",
+                   "stepper state (N, s, M): per point (v, h, q..), point 0 = OW"),
+             "C": ((Nm, M), np.float64, "1", "C per BM point and member"),
+             "h2_sum": ((Nm, M), np.float64, "m^2", "sum of h^2 over the current batch"),
+             "n_sum": ((), np.int64, "1", "steps in h2_sum"),
+             "step": ((), np.int64, "1", "global step; model time = step dt"),
+             "end_step": ((), np.int64, "1", "step at which the run ends"),
+             "total_h2": ((Nm, M), np.float64, "m^2", "sum of h^2 over the full batches"),
+             "n_total": ((), np.int64, "1", "steps in total_h2"),
+             "bsum": ((Nm, M), np.float64, "m^2", "sum of the batch means"),
+             "bsq": ((Nm, M), np.float64, "m^4", "sum of the squared batch means"),
+             "n_batches": ((), np.int64, "1", "full batches"),
+             "wall_s": ((), np.float64, "s", "wall time spent stepping, all sessions"),
+             "mean_square": ((Nm,), np.float64, "m^2", "ensemble mean <h^2> after burn-in"),
+             "mean_square_stderr": ((Nm,), np.float64, "m^2", "batch-means standard error")}
+        if self.adapt is not None:
+            s["msq"] = ((Nm, M), np.float64, "m^2", "running mean square m (EMA of h^2)")
+        if self.plan.n_filter:
+            s["xf"] = ((self.plan.n_filter, M), np.float64, "Pa s^1/2 (filter units)",
+                       "noise shaping filter state")
+        if self.plan.has_noise:
+            s["rng"] = ((M, 6), np.uint64, "", "PCG64 state per member: state hi, lo, "
+                        "inc hi, lo, has_uint32, uinteger")
+        return s
+
+    def static_data(self) -> dict:
+        """Datasets written once: name -> (value, units, description)."""
+        m = self.model
+        d = {"x": (m.x, "m", "BM positions x_1 .. x_{N-1}"),
+             "C0": (m.C, "1", "C(x) of the config at t = 0"),
+             "threshold": (self.threshold, "m", "|h| counted as blow-up")}
+        if self.passive is not None:
+            d["passive_rms"] = (self.passive, "m",
+                                "RMS height with C = 0 for the configured noise (spectral)")
+        if self.adapt is not None:
+            d["h0"] = (self.adapt.h0, "m", "adaptation target RMS height")
+            d["C_100"] = (self.adapt.C_100, "1", "C cancelling all friction at resonance")
+            d["C_lo"] = (self.adapt.lo, "1", "lower clamp of C (adaptation)")
+            d["C_hi"] = (self.adapt.hi, "1", "upper clamp of C (adaptation)")
+        if self.trace_idx is not None:
+            d["trace_x"] = (m.x[self.trace_idx], "m", "positions of the recorded traces")
+            d["trace_index"] = (self.trace_idx + 1, "1", "grid index n of each trace")
+        if self.plan.table is not None:
+            d["input_table"] = (self.plan.table, "Pa", "waveform resampled to 1/dt")
+        return d
+
+    def attrs(self) -> dict:
+        """Root attributes of the run file: step, ensemble, schedule in steps, input."""
+        c = self.cfg
+        return {"dt_s": self.dt, "n_members": self.M, "N": c.model.N, "seed": c.simulation.seed,
+                "end_step": self.n_end, "burn_in_steps": self.n_burn,
+                "batch_steps": self.n_batch, "record_steps": self.n_rec,
+                "checkpoint_steps": self.n_ckpt, "chunk_steps": self.chunk,
+                "input_type": c.input.type, "noise_color": c.noise.color,
+                "adaptation": bool(self.adapt is not None),
+                "threshold_m": self.threshold}

@@ -1,0 +1,84 @@
+"""Progress display and signal handling of a time-domain run (:mod:`timesim.timedomain.run`)."""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from contextlib import contextmanager
+
+PROGRESS_LINE_S = 30.0      # without a terminal: one progress line every this many wall s
+
+
+class Progress:
+    """tqdm bar on a terminal, else a line every PROGRESS_LINE_S wall seconds on stderr.
+
+    ``mode``: True, False (silent) or a callable ``f(model_time_s, end_time_s, wall_s)``
+    called on every update; ``k0``, ``n_end``: first and last global step.
+    """
+
+    def __init__(self, mode, k0: int, n_end: int, dt: float, label: str):
+        self.cb = mode if callable(mode) else None
+        self.on = bool(mode)
+        self.dt, self.n_end, self.k0 = dt, n_end, k0
+        self.t0 = time.perf_counter()
+        self.last_line = self.t0
+        self.bar = None
+        self.label = label
+        if self.on and self.cb is None and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(n_end * dt, 9), initial=round(k0 * dt, 9),
+                            file=sys.stderr, desc=label, unit="model-s",
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} "
+                                       "model-s [wall {elapsed}<{remaining}{postfix}]")
+
+    def update(self, k: int) -> None:
+        """Show progress at global step ``k``."""
+        if not self.on:
+            return
+        now = time.perf_counter()
+        wall = now - self.t0
+        rate = (k - self.k0) * self.dt / wall if wall > 0 else 0.0
+        if self.cb is not None:
+            self.cb(k * self.dt, self.n_end * self.dt, wall)
+        elif self.bar is not None:
+            if now - self.last_line < 0.2 and k < self.n_end:   # <= 5 redraws per second
+                return
+            self.last_line = now
+            self.bar.n = round(k * self.dt, 9)
+            self.bar.set_postfix_str(f"{rate:.3g} model-s/wall-s", refresh=False)
+            self.bar.refresh()
+        elif now - self.last_line >= PROGRESS_LINE_S or k >= self.n_end:
+            self.last_line = now
+            eta = (self.n_end - k) * self.dt / rate if rate > 0 else float("nan")
+            print(f"{self.label}: t = {k * self.dt:.6g} / {self.n_end * self.dt:.6g} model-s, "
+                  f"wall {wall:.0f} s, ETA {eta:.0f} s, {rate:.3g} model-s/wall-s",
+                  file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        """Close the bar, if any."""
+        if self.bar is not None:
+            self.bar.close()
+
+
+@contextmanager
+def stop_on_signals(flag: list):
+    """SIGINT/SIGTERM set flag[0] = signum instead of raising (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+
+    def handler(signum, frame):
+        if flag[0]:                     # second signal: give up waiting for the chunk
+            raise KeyboardInterrupt
+        flag[0] = signum
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        old[s] = signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
