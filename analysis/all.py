@@ -17,6 +17,7 @@ from pathlib import Path
 
 
 def experiment_files(folder: Path) -> list[Path]:
+    """The experiment files (*.toml) of ``folder``, sorted by name."""
     return sorted(Path(folder).glob("*.toml"))
 
 
@@ -36,6 +37,7 @@ def build(path: Path, *, quick: bool, results: Path, out: Path, rerun: bool) -> 
 
 
 def main(argv=None) -> int:
+    """Parse the options, build the selected experiments and print the figure paths."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("folder", nargs="?", type=Path, default=Path("runs/experiments"))
     ap.add_argument("--quick", action="store_true", help="the quick variants (as CI)")

@@ -1,4 +1,4 @@
-"""Small copies of figures for the README gallery: ``python -m analysis.gallery
+"""Small copies of figures for the gallery of docs/experiments.md: ``python -m analysis.gallery
 figures/ docs/gallery/ NAME [NAME ...] [--width 1100]`` writes docs/gallery/NAME.png,
 resized to ``width`` pixels and reduced to a 256-colour palette (a few tens of kB)."""
 from __future__ import annotations
@@ -10,6 +10,7 @@ from PIL import Image
 
 
 def shrink(src: Path, dst: Path, width: int) -> Path:
+    """Write ``src`` resized to ``width`` pixels (aspect kept), 256 colours, as ``dst``."""
     img = Image.open(src).convert("RGB")
     h = round(img.height * width / img.width)
     small = img.resize((width, h), Image.LANCZOS)
@@ -20,6 +21,7 @@ def shrink(src: Path, dst: Path, width: int) -> Path:
 
 
 def main(argv=None) -> int:
+    """Shrink each named figure and print the written file and its size."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("figures", type=Path)
     ap.add_argument("out", type=Path)

@@ -43,6 +43,8 @@ def _read(path):
 
 
 def isolated_mask(d, others) -> tuple[np.ndarray, str]:
+    """(mask over d's oscillating modes, legend text) of the isolated extended modes: by
+    convergence across the ``others`` files, else by the participation-ratio proxy."""
     osc = d["oscillating"]
     low = np.arange(osc.size) < int(d["n_extended"])
     if others:
@@ -55,6 +57,8 @@ def isolated_mask(d, others) -> tuple[np.ndarray, str]:
 
 
 def localized_pair(d, f_loc=None):
+    """Indices of two localized modes near ``f_loc`` Hz (default: the band's geometric
+    middle): the least damped, and the one whose damping differs most from it."""
     osc = d["oscillating"]
     loc = np.arange(int(d["n_extended"]), osc.size)
     if loc.size < 2:
@@ -70,6 +74,7 @@ def localized_pair(d, f_loc=None):
 
 
 def plot(d, others, out, f_loc=None):
+    """Draw the five panels of the module doc into the image file ``out``."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -110,6 +115,7 @@ def plot(d, others, out, f_loc=None):
 
 
 def main(argv=None):
+    """Parse the options, draw the figure and report the file on stderr."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("result", type=Path)
     ap.add_argument("--compare", type=Path, nargs="*", default=[],

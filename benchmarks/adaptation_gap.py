@@ -3,7 +3,7 @@
 Target: h0 = the RMS height of the model with C = C_100f (f = ``--f``), computed by the
 spectral solver, so that the spectral self-tuning fixed point is known exactly:
 C* = C_100f (for the derivative kernel C_100 = 1, so C* = f at every point;
-``--check-tune`` also runs timesim.tuning.self_tune with this profile to confirm it).
+``--check-tune`` also runs timesim.solvers.tuning.self_tune with this profile to confirm it).
 Each online run starts from C = 0 with the scaled rule, lasts ``--periods`` x tau_a,
 and is averaged over its second half and over the members. Reported per setting:
 
@@ -13,6 +13,8 @@ and is averaged over its second half and over the members. Reported per setting:
   batch-means standard error of the mean over x.
 
     python benchmarks/adaptation_gap.py [--N 100] [--f 0.9] [--settings 1:0.1,4:0.4,...]
+
+Measured results: docs/benchmarks.md (Online adaptation vs the spectral fixed point).
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from timesim.timedomain.run import run
 
 
 def main():
+    """Parse the options, compute the target and print one row per setting."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--N", type=int, default=100)
     ap.add_argument("--f", type=float, default=0.9)

@@ -5,7 +5,7 @@ one core) it times, in process CPU time (best of ``--repeat``, so that other loa
 the machine inflates it less):
 
 * ``bare``: the stepper alone, run_segment on white noise in chunks of 2048 steps;
-* ``run`` variants through timesim.run.run writing an HDF5 run file: no traces;
+* ``run`` variants through timesim.timedomain.run.run writing an HDF5 run file: no traces;
   traces of all points every 1e-4 s (float32); traces + checkpoints every 0.05 s;
   online adaptation (C and m recorded every 0.01 s);
 
@@ -13,6 +13,8 @@ and prints wall seconds per model second, the ratio to ``bare`` and the share of
 loop's wall time spent in the writer (``io``, measured inside the run).
 
     python benchmarks/run_io.py [--N 1000] [--duration 0.5] [--members 1]
+
+Measured results: docs/benchmarks.md (Run layer and writing).
 """
 from __future__ import annotations
 
@@ -26,10 +28,12 @@ import numpy as np
 from timesim.config.loader import load_config
 from timesim.model import design
 from timesim.timedomain.run import run
-from timesim.timedomain.stepper import design_stepper, init_state, member_generators, run_segment, white_noise
+from timesim.timedomain.stepper import (design_stepper, init_state, member_generators,
+                                        run_segment, white_noise)
 
 
 def bare(cfg, repeat):
+    """Best process CPU time (s) of stepping ``cfg`` with run_segment alone."""
     m = design(cfg)
     co = design_stepper(m, cfg.simulation.dt)
     M = cfg.simulation.ensemble
@@ -50,8 +54,8 @@ def bare(cfg, repeat):
 
 def timed_run(cfg, repeat):
     """Best process CPU time of run() minus that of designing the run (model, stepper,
-    input: timesim.run.RunPlan), i.e. the chunk loop with its writes and checkpoints; the
-    writer's share of the loop; the file size."""
+    input: timesim.timedomain.plan.RunPlan), i.e. the chunk loop with its writes and
+    checkpoints; the writer's share of the loop; the file size."""
     from timesim.timedomain.run import RunPlan
 
     best, io = np.inf, 0.0
@@ -70,6 +74,7 @@ def timed_run(cfg, repeat):
 
 
 def main():
+    """Parse the options and print one row per variant."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--N", type=int, default=1000)
     ap.add_argument("--duration", type=float, default=0.5)

@@ -7,6 +7,7 @@ measured in this same run.
 Usage: python benchmarks/spectral.py [--N 1000] [--lyapunov]
 (--lyapunov adds the exact covariance by Bartels-Stewart to measure the
 quadrature's achieved error; it takes minutes at N = 1000.)
+Measured results: docs/benchmarks.md (Spectral solvers).
 """
 from __future__ import annotations
 
@@ -84,6 +85,8 @@ def _task(name, N, kernel, activity, queue):
 
 
 def run(name, N, kernel, activity='type = "cancel"\nf = 0.99'):
+    """Task ``name`` ("dense", "fast", "mean_square", "lyapunov") in a fresh process; its
+    result dict (seconds, peak_mb, ...)."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     p = ctx.Process(target=_task, args=(name, N, kernel, activity, q))
@@ -94,6 +97,7 @@ def run(name, N, kernel, activity='type = "cancel"\nf = 0.99'):
 
 
 def main():
+    """Parse the options, run every task and print the rows and all numbers as JSON."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--N", type=int, default=1000)
     ap.add_argument("--lyapunov", action="store_true")

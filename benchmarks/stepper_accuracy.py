@@ -5,8 +5,8 @@ For each model (exponential kernel, C_100f from activity "cancel") and dt:
 * ``var exact``: max over BM points of |<h_n^2>_dt / <h_n^2> - 1|, where <h_n^2>_dt
   is the stationary variance of the stepped chain X' = A X + B_w W (A, B_w built by
   stepping unit vectors through the kernel, discrete Lyapunov equation) and <h_n^2>
-  the continuous one (continuous Lyapunov equation of statespace.jacobian), both in
-  the rescaled state of statespace.state_scaling. This is the default noise path.
+  the continuous one (continuous Lyapunov equation of timesim.solvers.statespace.jacobian),
+  both in the rescaled state of state_scaling. This is the default noise path.
 * ``var samples``: the same when white noise is fed as pressure *samples* through the
   deterministic-input path (u_k = (P_k + P_{k+1})/2, P_k iid of variance sigma^2/dt):
   shown for contrast, it is second order in dt.
@@ -19,6 +19,8 @@ Unstable models (max Re lam > 0) have no stationary variance and are reported as
 
     python benchmarks/stepper_accuracy.py            # N = 200, full table (~3 min)
     python benchmarks/stepper_accuracy.py --N 400 --models 10:0.9
+
+Measured results: docs/benchmarks.md (Stepper accuracy).
 """
 from __future__ import annotations
 
@@ -41,6 +43,7 @@ TOL = 5e-3
 
 
 def build(N, spec):
+    """The model of ``spec`` = "alpha:f[:model.key=value ...]" at N points."""
     parts = spec.split(":")
     alpha, f = float(parts[0]), float(parts[1])
     extra = "\n".join(parts[2:])
@@ -62,6 +65,8 @@ def smith_doubling(A, Q, max_iter=80):
 
 
 def run_model(N, spec, dts, check_doubling, samples=True):
+    """Print and return the rows (dt, var exact, var samples, freq, decay) of one model;
+    None if it is unstable."""
     m = build(N, spec)
     lay = layout(m)
     J, b, _ = jacobian(m)
@@ -117,6 +122,7 @@ def run_model(N, spec, dts, check_doubling, samples=True):
 
 
 def main():
+    """Parse the options and print the table of every model."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--N", type=int, default=200)
     ap.add_argument("--models", default=",".join(MODELS),

@@ -8,6 +8,9 @@ Timings are the best of ``--repeat`` runs of process CPU time (time.process_time
 that other processes sharing the cores inflate them less; the load average is printed.
 
     python benchmarks/stepper_speed.py [--N 1000] [--dt 1e-5] [--members 1,2,4,8]
+
+Measured results (of the fuller benchmarks/timedomain_speed.py): docs/benchmarks.md
+(Time-domain stepper).
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from timesim.timedomain.stepper import (design_stepper, init_state, member_gener
 
 
 def best_of(f, repeat):
+    """Best process CPU time (s) of ``f()`` over ``repeat`` calls, after one warm-up call."""
     f()
     best = np.inf
     for _ in range(repeat):
@@ -34,6 +38,7 @@ def best_of(f, repeat):
 
 
 def main():
+    """Parse the options and print one row per ensemble size."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--N", type=int, default=1000)
     ap.add_argument("--dt", type=float, default=1e-5)

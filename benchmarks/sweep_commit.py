@@ -5,7 +5,8 @@
 Fills a sweep file point by point with datasets shaped like ``modes --fast`` at
 N = n (x, w_res, C, peak_x per BM point, ~200 eigenvalues) and prints the commit
 time and the file size every 100 points, next to the per-point compute time it
-has to stay below (about 1 s for the fast eigen path at N = 1000).
+has to stay below (about 1 s for the fast eigen path at N = 1000). Measured
+results: docs/benchmarks.md (Sweep commits).
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import timesim.commands.sweep as sw
 
 
 def main(argv=None) -> int:
+    """Fill a sweep file in a temporary folder, printing commit times as it grows."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--points", type=int, default=600)
     ap.add_argument("--n", type=int, default=1000)

@@ -1,6 +1,7 @@
 """Time-domain speed: the O(N) implicit-midpoint stepper against explicit baselines.
 
-For N = 1000 and 4000 at the default dt (stepper.DEFAULT_DT = 10 us) this reports
+For N = 1000 and 4000 at the default dt (timesim.timedomain.stepper.DEFAULT_DT = 10 us)
+this reports
 
 * ns per segment-step (one point advanced one step; per member), for M = 1 and
   the M with the lowest figure, and wall seconds per simulated second per
@@ -19,7 +20,7 @@ For N = 1000 and 4000 at the default dt (stepper.DEFAULT_DT = 10 us) this report
 * baselines, on the same linear right-hand side dX/dt = J X + b P evaluated in
   O(N) by a numba kernel (tridiagonal pressure solve + local blocks; checked
   against the dense J at N = 30): scipy ``solve_ivp`` RK45 (rtol 1e-3, atol
-  1e-6 in the rescaled state of statespace.state_scaling) on a short free
+  1e-6 in the rescaled state of timesim.solvers.statespace.state_scaling) on a short free
   response, and a numba RK4 (noise held constant over each step) at equal
   accuracy, i.e. the largest dt at which RK4's stationary <h_n^2> is within
   0.5% of the exact continuous value at every BM point (the stepper's error is
@@ -39,6 +40,8 @@ kernel, alpha1 = 5, alpha2 = 10 (stiff: max |lambda| ~ 1.3e6 1/s), C_99 (near
 criticality, stable).
 
     python benchmarks/timedomain_speed.py [--N 1000,4000] [--members 1,2,4,8,16]
+
+Measured results: docs/benchmarks.md (Time-domain stepper).
 """
 from __future__ import annotations
 
@@ -57,7 +60,8 @@ from numba import njit
 
 from timesim.config.loader import load_config
 from timesim.model import design
-from timesim.solvers.statespace import jacobian, layout, pressure_matrix, segment_blocks, state_scaling
+from timesim.solvers.statespace import (jacobian, layout, pressure_matrix, segment_blocks,
+                                        state_scaling)
 from timesim.timedomain.stepper import (DEFAULT_DT, design_stepper, from_statespace, init_state,
                              member_generators, run_segment, to_statespace, white_noise)
 
@@ -66,11 +70,13 @@ VAR_TOL = 5e-3  # the accuracy spec: stationary <h^2> within 0.5%
 
 
 def make_model(N, kernel, f):
+    """Box model with N points, ``kernel`` (a [kernel] TOML body) and C_100f."""
     return design(load_config(text=f"[model]\nN = {N}\n[kernel]\n{kernel}\n"
                                    f'[activity]\ntype = "cancel"\nf = {f}\n'))
 
 
 def best_of(fn, repeat, clock=time.process_time):
+    """Best time (s, by ``clock``) of ``fn()`` over ``repeat`` calls, after a warm-up call."""
     fn()
     best = math.inf
     for _ in range(repeat):
@@ -107,6 +113,7 @@ class Rhs:
         self.N, self.s = N, s
 
     def args(self):
+        """The arrays of :func:`_rhs` and :func:`_rk4` after the state arguments."""
         return (self.D, self.sig_inv, self.inj, self.lower, self.main, self.upper)
 
 
@@ -242,6 +249,8 @@ def rk4_equal_accuracy_dt(model):
 # --------------------------------------------------------------------------- stepper timing
 
 def time_stepper(model, M, steps, repeat, dt=DEFAULT_DT):
+    """One core (threads = 1), M members: ns per segment-step and wall s per simulated s
+    (best process CPU time of ``repeat`` runs of ``steps`` steps)."""
     co = design_stepper(model, dt)
     gens = member_generators(0, M)
     W = white_noise(gens, steps, SIGMA, dt)
@@ -319,7 +328,7 @@ def time_threads(model, members, steps, repeat, dt=DEFAULT_DT, adapt=False):
 
 def time_recording(model, steps, repeat, n_traces=10, dt=DEFAULT_DT):
     """M = 1, a trace row after every step: n_traces points selected in the kernel vs all
-    N - 1 points (what the run layer used to receive and then select from)."""
+    N - 1 points, each against no recording (overheads as fractions)."""
     co = design_stepper(model, dt)
     W = white_noise(member_generators(0, 1), steps, SIGMA, dt)
     st = init_state(co)
@@ -348,6 +357,8 @@ def _worker(args):
 
 
 def time_two_processes(N, kernel, f, M, steps, dt=DEFAULT_DT):
+    """Two spawned single-threaded processes of M members each, started together: wall
+    and CPU s per simulated s per realisation."""
     ctx = mp.get_context("spawn")      # fork after numba's thread pool started is unsafe
     with ctx.Manager() as mgr:
         barrier = mgr.Barrier(2)
@@ -368,6 +379,8 @@ def time_two_processes(N, kernel, f, M, steps, dt=DEFAULT_DT):
 # --------------------------------------------------------------------------- baselines
 
 def time_rk45(model, span, M_check=False):
+    """scipy RK45 on the O(N) right-hand side, a free response over ``span`` s: steps,
+    rhs calls, CPU s per simulated s."""
     from scipy.integrate import solve_ivp
 
     co = design_stepper(model, DEFAULT_DT)
@@ -396,6 +409,8 @@ def time_rk45(model, span, M_check=False):
 
 
 def time_rk4(model, dt, steps, repeat, M=1):
+    """Numba RK4 at step ``dt``: ns per segment-step and s per simulated s (noise draw
+    included)."""
     rhs = Rhs(model)
     X = np.zeros((model.N, rhs.s, M))
     U = np.random.default_rng(0).standard_normal((steps, M)) * SIGMA / math.sqrt(dt)
@@ -409,6 +424,8 @@ def time_rk4(model, dt, steps, repeat, M=1):
 # --------------------------------------------------------------------------- memory
 
 def memory(model, M, dt=DEFAULT_DT):
+    """Bytes of the stepper's arrays (coefficients, state, per-thread scratch) and the
+    Python-side peak of one run_segment call."""
     co = design_stepper(model, dt)
     coeff_bytes = sum(a.nbytes for a in co.kernel[:-1])
     st = init_state(co, n_members=M)
@@ -430,6 +447,7 @@ def memory(model, M, dt=DEFAULT_DT):
 # --------------------------------------------------------------------------- main
 
 def main():
+    """Parse the options, run every measurement and print (optionally write JSON)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--N", default="1000,4000")
     ap.add_argument("--members", default="1,2,4,8,16")

@@ -1,4 +1,5 @@
-"""HDF5 result files (timesim.files.results): units, config text, version, compression, round trip."""
+"""HDF5 result files (timesim.files.results): units, config text, version, compression,
+round trip."""
 import h5py
 import numpy as np
 import pytest

@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     from timesim.version import __version__
 
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("config", metavar="CONFIG", help="TOML config file (see README)")
+    common.add_argument("config", metavar="CONFIG", help="TOML config file (see docs/config.md)")
     common.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override a config key (value parsed as TOML); repeatable")
     common.add_argument("--json", action="store_true",
@@ -279,7 +279,7 @@ def _add_sweep(sub):
                        "(dask.distributed)")
     p.add_argument("sweep_command", metavar="COMMAND", choices=list(COMMANDS),
                    help="command run at each point: " + ", ".join(COMMANDS))
-    p.add_argument("config", metavar="CONFIG", help="TOML config file (see README)")
+    p.add_argument("config", metavar="CONFIG", help="TOML config file (see docs/config.md)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config key for every point; repeatable")
     p.add_argument("--json", action="store_true",

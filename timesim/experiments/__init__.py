@@ -111,6 +111,7 @@ class Experiment:
     table: dict          # kind-specific options
 
     def default_out(self, results: Path = Path("out/experiments")) -> Path:
+        """``results/NAME[.quick].h5``."""
         return Path(results) / f"{self.name}{'.quick' if self.quick else ''}.h5"
 
 
@@ -149,6 +150,7 @@ def load_experiment(path, *, quick: bool = False, overrides=()) -> Experiment:
 
 
 def kind_function(kind: str) -> Callable:
+    """The function of experiment ``kind`` (a key of :data:`KINDS`), imported on use."""
     module, func = KINDS[kind].split(":")
     return getattr(importlib.import_module(module), func)
 

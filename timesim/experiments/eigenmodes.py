@@ -139,7 +139,8 @@ def extended_vs_n(config, options: Options, progress) -> ExperimentResult:
     """Extended-mode count vs N (fast path; dense cross-check at small N) for each f;
     localized modes' deviation from the uncoupled ones vs N and f; all oscillating
     eigenvalues (pole search) at the structure sizes for the config's f."""
-    from timesim.solvers.eigen import local_growth, modes, stability_fast, uncoupled_eigenvalues
+    from timesim.solvers.eigen import (local_growth, modes, stability_fast,
+                                       uncoupled_eigenvalues)
     from timesim.solvers.poles import resonance_poles
     from timesim.model import design
 

@@ -45,6 +45,7 @@ SETS = ("1986", "elliott2007", "erratum2011")
 
 
 def build(params, N, gamma, fluid, sign, area):
+    """The Neely-Kim model of one parameter set and convention choice."""
     text = (f'[model]\nfamily = "neely_kim"\nparams = "{params}"\nN = {N}\ngamma = {gamma}\n'
             f'fluid_coupling = "{fluid}"\nstapes_sign = "{sign}"\nstapes_area = "{area}"\n')
     return design(load_config(text=text))
@@ -80,6 +81,7 @@ def isolated(models, gamma):
 
 def scan(gamma, Ns, sets=SETS, signs=("reciprocal", "as_printed"), fluids=("b", "unit"),
          areas_wanted=("as_written", "one")):
+    """Every set x convention row: passive and active growth, isolated eigenvalues."""
     rows = []
     for params in sets:
         base = build(params, Ns[0], gamma, "b", "reciprocal", "as_written").params
@@ -99,6 +101,7 @@ def scan(gamma, Ns, sets=SETS, signs=("reciprocal", "as_printed"), fluids=("b", 
 
 
 def print_row(r, Ns):
+    """One table row of :func:`scan` on stdout."""
     params, fluid, sign, area, p_growth, g_c, g_m, iso, wl = r
     modes = ", ".join(f"{v.imag / TWO_PI:.1f}/{-v.real:.3g}" for v in iso) or "none"
     print(f"{params:12s} {fluid:5s} {sign:10s} {area:10s} "
@@ -108,6 +111,7 @@ def print_row(r, Ns):
 
 
 def main(argv=None):
+    """``python -m timesim.experiments.neely_kim_scan`` (see the module doc)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--gamma", type=float, default=0.85)
     ap.add_argument("--N", type=int, nargs=3, default=[250, 500, 1000])

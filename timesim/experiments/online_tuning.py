@@ -46,7 +46,8 @@ def _reference(config, reference_f: float, tune: bool = True):
 
     spectrum = noise_spectrum(config.noise)
     if reference_f > 0:
-        ref = design(with_overrides(config, ['activity.type="cancel"', f"activity.f={reference_f!r}"]))
+        ref = design(with_overrides(config, ['activity.type="cancel"',
+                                             f"activity.f={reference_f!r}"]))
         ms = mean_square_height(ref, spectrum, tol=REFERENCE_TOL).value
         return np.sqrt(ms), ref.C, ms, "exact: target set from C_100f"
     if not tune:

@@ -1,4 +1,4 @@
-"""Spectral experiment kinds on responses (issue 4, experiments 4, 5, 6).
+"""Spectral experiment kinds on responses (experiments 4, 5, 6 of docs/experiments.md).
 
 * ``tone_profiles`` (Exp. 4): pure-tone amplitude profiles for passive, band-limited
   friction reduction (off the tones' resonant places and at one place) and self-tuned C;

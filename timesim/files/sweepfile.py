@@ -102,7 +102,7 @@ class SweepFile:
                                           else [toml_value(v) for v in a.values],
                                           dtype=None if numeric else text)
                     ds.attrs.update({"axis": i, "spec": a.spec,
-                                     "units": "those of the config key (README)"})
+                                     "units": "those of the config key (docs/config.md)"})
                 f.create_dataset("done", data=np.zeros(shape, bool))
                 f.create_dataset("status", data=np.full(shape, -1, np.int16))
                 f.create_group("points")

@@ -39,16 +39,20 @@ class BoxModel(Grid):
 
     @property
     def a_bm(self) -> float:
+        """A_cs / (2 rho W_bm dx^2), 1/(kg m^-2 s^2): BM acceleration per unit pressure
+        curvature."""
         p = self.params
         return p.A_cs / (2 * p.rho * p.W_bm * self.dx ** 2)
 
     @property
     def a_ow(self) -> float:
+        """A_cs / (2 rho A_ow dx), 1/(kg m^-2 s^2): OW acceleration per unit pressure step."""
         p = self.params
         return p.A_cs / (2 * p.rho * p.A_ow * self.dx)
 
     @property
     def sigma_bm(self) -> float:
+        """kg/m^2, BM areal density."""
         return self.params.sigma_bm
 
     @property
@@ -58,18 +62,22 @@ class BoxModel(Grid):
 
     @property
     def sigma_ow(self) -> float:
+        """kg/m^2, OW areal density."""
         return self.params.sigma_ow
 
     @property
     def xi_ow(self) -> float:
+        """1/s, OW friction per unit mass."""
         return self.params.xi_ow
 
     @property
     def w_ow(self) -> float:
+        """rad/s, middle-ear (OW) resonance."""
         return self.params.w_ow
 
     @property
     def G_me(self) -> float:
+        """1, middle-ear pressure gain."""
         return self.params.G_me
 
     @property

@@ -11,6 +11,7 @@ class Grid:
 
     @property
     def N(self) -> int:
+        """Grid points (point 0 is the oval window)."""
         return self.params.N
 
     @property

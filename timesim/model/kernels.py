@@ -25,7 +25,7 @@ from timesim.config.specs import KernelSpec
 
 
 class KernelTerms(NamedTuple):
-    """Per-point exponential terms: c, r of shape (m, M); scale, dscale of shape (M,)."""
+    """Per-point exponential terms: c, r of shape (m, n_bm); scale, dscale of shape (n_bm,)."""
 
     c: np.ndarray       # 1 (or rad/s times 1/(1/s) for convolved: dimensionless overall)
     r: np.ndarray       # 1/s, decay rates
@@ -135,7 +135,7 @@ def _fill_z(omega, K, xi, C, c, r, scale, dscale, out):
 
 
 def kernel_response(terms: KernelTerms, omega) -> np.ndarray:
-    """g~(x_n, w) (1/s^3) for every BM point, shape (len(omega), M)."""
+    """g~(x_n, w) (1/s^3) for every BM point, shape (len(omega), n_bm)."""
     omega = np.atleast_1d(np.asarray(omega, float))
     out = np.empty((omega.size, terms.scale.size), complex)
     _fill_g(omega, terms.c, terms.r, terms.scale, terms.dscale, out)
@@ -143,7 +143,7 @@ def kernel_response(terms: KernelTerms, omega) -> np.ndarray:
 
 
 def kernel_response_at(terms: KernelTerms, omega) -> np.ndarray:
-    """g~(x_n, omega[..., n]) (1/s^3): frequencies per point, omega of shape (M,) or (k, M)."""
+    """g~(x_n, omega[..., n]) (1/s^3): frequencies per point, omega (n_bm,) or (k, n_bm)."""
     w = np.asarray(omega, float)
     shape = np.broadcast_shapes(w.shape, terms.scale.shape)
     w2 = np.ascontiguousarray(np.broadcast_to(w, shape).reshape(-1, terms.scale.size))
@@ -153,7 +153,7 @@ def kernel_response_at(terms: KernelTerms, omega) -> np.ndarray:
 
 
 def impedance_at(K, xi, C, terms: KernelTerms, omega) -> np.ndarray:
-    """Z(x_n, omega[i, n]) (1/s^2) for per-point frequencies omega of shape (k, M)."""
+    """Z(x_n, omega[i, n]) (1/s^2) for per-point frequencies omega of shape (k, n_bm)."""
     w2 = np.ascontiguousarray(np.asarray(omega, float).reshape(-1, K.size))
     out = np.empty(w2.shape, complex)
     _fill_z_at(w2, K, xi, C, terms.c, terms.r, terms.scale, terms.dscale, out)
@@ -161,13 +161,13 @@ def impedance_at(K, xi, C, terms: KernelTerms, omega) -> np.ndarray:
 
 
 def impulse_response(terms: KernelTerms, t) -> np.ndarray:
-    """g(x_n, t) (1/s^3) of the exponential terms, shape (len(t), M); t >= 0 (s)."""
+    """g(x_n, t) (1/s^3) of the exponential terms, shape (len(t), n_bm); t >= 0 (s)."""
     t = np.atleast_1d(np.asarray(t, float))[:, None, None]
     return terms.scale * (terms.c[None] * np.exp(-terms.r[None] * t)).sum(axis=1)
 
 
 def impedance_grid(K, xi, C, terms: KernelTerms, omega) -> np.ndarray:
-    """Z(x_n, w) (1/s^2), shape (len(omega), M)."""
+    """Z(x_n, w) (1/s^2), shape (len(omega), n_bm)."""
     omega = np.atleast_1d(np.asarray(omega, float))
     out = np.empty((omega.size, K.size), complex)
     _fill_z(omega, K, xi, C, terms.c, terms.r, terms.scale, terms.dscale, out)

@@ -1,4 +1,4 @@
-"""Eigenmodes and linear stability of the state-space model (MODEL.md, section 2).
+"""Eigenmodes and linear stability of the state-space model (docs/model.md, section 4).
 
 Eigenvalues lambda (1/s) of dX/dt = J X; a mode grows as exp(lambda t), so the
 growth rate is Re lambda (1/s) and the angular frequency Im lambda (rad/s).
@@ -33,7 +33,7 @@ class Modes:
 
     ``oscillating`` = ``extended`` followed by ``localized`` (each sorted by Im).
     ``peak_x[i]`` is the predicted peak of ``localized[i]``: the place whose passive
-    resonance is Im lambda, ln(w0 / Im lambda) / k (MODEL.md; for the "talmadge"
+    resonance is Im lambda, ln(w0 / Im lambda) / k (docs/model.md; for the "talmadge"
     variant ln(w0 / (Im lambda - w1)) / k). With ``vectors=True``: ``shapes[i]`` is
     the h-part (BM displacement at x_1..x_{N-1}) of the eigenvector of
     ``oscillating[i]``, scaled so that its largest entry is exactly 1, and

@@ -19,8 +19,10 @@ from timesim.solvers.poles import merge_oscillating, resonance_poles
 
 
 class TransferFunction(NamedTuple):
+    """H_n(w) = h_n / P_ec (m/Pa) per BM point, and d_ow / P_ec, at the angular frequencies
+    omega."""
     omega: np.ndarray  # rad/s, shape (n_w,)
-    h: np.ndarray      # m/Pa, complex, shape (n_w, M): BM displacement per P_ec
+    h: np.ndarray      # m/Pa, complex, shape (n_w, n_bm): BM displacement per P_ec
     ow: np.ndarray     # m/Pa, complex, shape (n_w,): OW displacement per P_ec
 
 
@@ -36,6 +38,7 @@ def transfer_function(model: Model, omega) -> TransferFunction:
 
 
 class ToneResponse(NamedTuple):
+    """Steady-state response to a pure tone: peak amplitude (m) and phase (rad) along x."""
     freq_hz: float
     x: np.ndarray          # m
     amplitude: np.ndarray  # m, peak BM displacement for the given tone
@@ -55,8 +58,8 @@ def tone_response(model: Model, freq_hz: float, level_db_spl: float = 0.0) -> To
 
 def stability_criterion(model: Model, n_grid: int = 2000):
     """Analytic criterion for extended modes, per BM point: unstable where
-    Im Z(x, w) < 0 for some 0 < w < w_res(x). Returns (unstable (M,) bool,
-    w_worst (M,) rad/s: the w of most negative Im Z, NaN where stable)."""
+    Im Z(x, w) < 0 for some 0 < w < w_res(x). Returns (unstable (n_bm,) bool,
+    w_worst (n_bm,) rad/s: the w of most negative Im Z, NaN where stable)."""
     u = np.linspace(0, 1, n_grid + 1)[1:-1]
     w = u[:, None] * model.w_res[None, :]
     im = model.impedance_at(w).imag
@@ -66,6 +69,7 @@ def stability_criterion(model: Model, n_grid: int = 2000):
 
 
 class MeanSquare(NamedTuple):
+    """<h_n^2> (m^2) per BM point with its quadrature error estimate."""
     x: np.ndarray          # m
     value: np.ndarray      # m^2, <h_n^2>
     rel_error: np.ndarray  # 1, quadrature error estimate per point
@@ -116,8 +120,8 @@ def mean_square_height(model: Model, spectrum: NoiseSpectrum, *, tol: float = 1e
 
 
 def mean_square_jvp(model: Model, spectrum: NoiseSpectrum, ms: MeanSquare, dC) -> np.ndarray:
-    """Directional derivatives of <h_n^2> (m^2 per unit C) along dC, shape (M,) or
-    (M, k) for k directions: the exact derivative of the quadrature sum of ``ms``
+    """Directional derivatives of <h_n^2> (m^2 per unit C) along dC, shape (n_bm,) or
+    (n_bm, k) for k directions: the exact derivative of the quadrature sum of ``ms``
     (computed for ``model``) on its final panels, one extra substitution per node and
     direction. Accurate to about the quadrature's tolerance relative to the peaks."""
     if model.fixed_activity:

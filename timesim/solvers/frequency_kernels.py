@@ -32,6 +32,7 @@ from timesim.model.noise import filter_gain2
 
 
 class FreqArgs(NamedTuple):
+    """The model as the frequency kernels read it (plain arrays, SI)."""
     K: np.ndarray
     xi: np.ndarray
     C: np.ndarray
@@ -208,7 +209,7 @@ BATCH = 8  # frequencies solved together by ``transfer``
 
 @jit_parallel
 def transfer(omega, args, h_out, ow_out):
-    """h_n / P_ec (m/Pa) into h_out (n_w, M) and d_ow / P_ec into ow_out (n_w,)."""
+    """h_n / P_ec (m/Pa) into h_out (n_w, n_bm) and d_ow / P_ec into ow_out (n_w,)."""
     N = args.K.size + 1
     sig = args.mech[1]
     for b in prange((omega.size + BATCH - 1) // BATCH):

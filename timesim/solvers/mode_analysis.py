@@ -43,10 +43,12 @@ class ElementModes:
 
     @property
     def extended(self) -> np.ndarray:
+        """Extended modes (1/s), 0 < Im <= w_res_last, by Im."""
         return self.oscillating[:self.n_extended]
 
     @property
     def localized(self) -> np.ndarray:
+        """Localized modes (1/s), Im > w_res_last, by Im."""
         return self.oscillating[self.n_extended:]
 
 

@@ -28,8 +28,8 @@ def merge_oscillating(lam: np.ndarray, rtol: float = 1e-8) -> np.ndarray:
 def _newton(model, w0, cap, known, tol):
     out = np.empty_like(w0)
     ok = np.empty(w0.size, np.bool_)
-    frequency_kernels.newton_roots(w0, cap, np.ascontiguousarray(known, complex), freq_args(model), tol,
-                       60, out, ok)
+    frequency_kernels.newton_roots(w0, cap, np.ascontiguousarray(known, complex),
+                                   freq_args(model), tol, 60, out, ok)
     return out[ok]
 
 

@@ -103,7 +103,7 @@ def initial_panels(poles, w_max, *, band=None, kappa=8.0, n_bg=40.0):
 
 def integrate(args: frequency_kernels.FreqArgs, spectrum, edges, w_max, *, tol=1e-4,
               max_panels=None, tail_panels=8, max_rounds=40):
-    """(integral (M,) of S |H|^2 dw over [0, inf), rel_error (M,), n_evaluations,
+    """(integral (n_bm,) of S |H|^2 dw over [0, inf), rel_error (n_bm,), n_evaluations,
     panels): ``panels`` = (a, b, w_max), the final panel edges, for :func:`integrate_jvp`.
 
     Each round bisects every panel whose relative error exceeds an equal share of
@@ -111,18 +111,18 @@ def integrate(args: frequency_kernels.FreqArgs, spectrum, edges, w_max, *, tol=1
     (enough to subtract a panel's share, 1e-7 of it, when it is bisected).
     """
     noise = frequency_kernels.NoiseFilter(spectrum.zeros, spectrum.poles, spectrum.gain2)
-    M = args.K.size
-    chunk = max(16, int(2 ** 22 // max(M, 1)))
+    n_bm = args.K.size
+    chunk = max(16, int(2 ** 22 // max(n_bm, 1)))
     if max_panels is None:   # the kept per-panel sums cost 8 bytes per panel and point
-        max_panels = max(10_000, int(MAX_PANEL_VALUES // max(M, 1)))
+        max_panels = max(10_000, int(MAX_PANEL_VALUES // max(n_bm, 1)))
 
     def evaluate(a, b, inv):
-        K = np.empty((min(chunk, a.size), M))   # float64 sums of one chunk of panels
+        K = np.empty((min(chunk, a.size), n_bm))   # float64 sums of one chunk of panels
         E = np.empty_like(K)
-        Ks = np.empty((a.size, M), np.float32)
-        Es = np.empty((a.size, M), np.float32)
-        tot = np.zeros(M)
-        err = np.zeros(M)
+        Ks = np.empty((a.size, n_bm), np.float32)
+        Es = np.empty((a.size, n_bm), np.float32)
+        tot = np.zeros(n_bm)
+        err = np.zeros(n_bm)
         for j in range(0, a.size, chunk):
             s = slice(j, j + chunk)
             k, e = K[:a[s].size], E[:a[s].size]
@@ -134,7 +134,7 @@ def integrate(args: frequency_kernels.FreqArgs, spectrum, edges, w_max, *, tol=1
 
     if edges.size - 1 > max_panels:
         raise RuntimeError(f"mean-square quadrature: the initial grid needs {edges.size - 1} "
-                           f"panels (limit {max_panels}, {8 * M * (edges.size - 1) / 2**30:.1f} "
+                           f"panels (limit {max_panels}, {8 * n_bm * (edges.size - 1) / 2**30:.1f} "
                            "GB of per-panel sums): some resonance is too narrow to resolve; the "
                            "model is near the edge of stability, or the pole search missed "
                            "modes and the band of local resonances was filled instead")
@@ -175,20 +175,21 @@ def integrate(args: frequency_kernels.FreqArgs, spectrum, edges, w_max, *, tol=1
     return total, rel, n_eval, (a, b, float(w_max))
 
 
-def integrate_jvp(args: frequency_kernels.FreqArgs, spectrum, panels, V, *, tail_panels=8) -> np.ndarray:
-    """d/dC of the integral of :func:`integrate` along each column of ``V`` (M, k), on
+def integrate_jvp(args: frequency_kernels.FreqArgs, spectrum, panels, V, *,
+                  tail_panels=8) -> np.ndarray:
+    """d/dC of the integral of :func:`integrate` along each column of ``V`` (n_bm, k), on
     the final panels of that integration: the exact derivative of its quadrature sum
-    (Kronrod), with the resolution chosen for the integral itself. Shape (M, k)."""
+    (Kronrod), with the resolution chosen for the integral itself. Shape (n_bm, k)."""
     a, b, w_max = panels
     V = np.ascontiguousarray(V, float)
-    M, k = V.shape
+    n_bm, k = V.shape
     noise = frequency_kernels.NoiseFilter(spectrum.zeros, spectrum.poles, spectrum.gain2)
-    chunk = max(16, int(2 ** 22 // max(M * k, 1)))
-    total = np.zeros((M, k))
+    chunk = max(16, int(2 ** 22 // max(n_bm * k, 1)))
+    total = np.zeros((n_bm, k))
     t = np.linspace(0.0, 1.0, tail_panels + 1)
     for pa, pb, inv in ((t[:-1], t[1:], w_max), (a, b, 0.0)):
         for j in range(0, pa.size, chunk):
-            out = np.empty((min(chunk, pa.size - j), M, k))
+            out = np.empty((min(chunk, pa.size - j), n_bm, k))
             frequency_kernels.panel_sums_jvp(pa[j:j + chunk], pb[j:j + chunk], inv, RULE,
                                              args, noise, V, out)
             total += out.sum(axis=0)

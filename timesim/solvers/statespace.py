@@ -26,6 +26,7 @@ from timesim.model import Model
 
 
 class Layout(NamedTuple):
+    """Where each state of X sits: per-element indices of v, h and the other local states."""
     n_states: int        # total size of X
     per_segment: int     # 2 + m
     v: np.ndarray        # index of v_n for each BM segment
@@ -35,6 +36,7 @@ class Layout(NamedTuple):
 
 
 def layout(model: Model) -> Layout:
+    """The :class:`Layout` of X for ``model`` (``n_local`` states per BM element)."""
     s = model.n_local
     m = s - 2
     n_bm = model.x.size

@@ -1,98 +1,13 @@
 """Spectral self-tuning: find C(x) with <h(x)^2> = h0(x)^2 at every active point.
 
-The fixed point is that of  C <- C + step S (1 - <h^2>/h0^2)  (MODEL.md), with
-<h^2> from the frequency-domain solver (infinite time-scale separation). A
-uniform S is useless (|C_100| spans four decades and changes sign with the
-kernel), so the update is a damped Newton step on the effective friction
-v = u + s, where u(x) = Xi_net(x, w_res) is the local net friction at resonance
-(signed; 1 passive, 1 - f under C_100f) and s(x) >= 0 an offset, using the law
-<h^2> ~ 1/(u + s) of a sharp resonance whose damping the activity cannot fully
-cancel:
-
-    v <- v (<h^2> / h0^2)^step,    C <- C_100f with f = 1 - u  (self-consistent w_res),
-
-i.e. the rule above with S = v C_100 h0^2/<h^2> for that law. s is re-fitted
-every iteration through the passive state and the current one
-(:func:`_friction_offset`); it changes the path, not the fixed point. With s = 0
-(the isolated law <h^2> ~ 1/u) u could never cross 0, and at N = 1000 the 10x
-target stalled with u ~ 1e-6 at 120 points and <h^2>/h0^2 = 0.36 there; the
-10x fixed point in fact has u < 0 (C > C_100) over most of the cochlea, stable
-because the coupled modes' damping is not the local one. v changes by at most a
-factor 10 per iteration and u stays below ``U_MAX`` (u > 1: C adds friction,
-which the apex points can need when their neighbours are active). The fluid
-coupling makes the true sensitivity differ from that law (measured at N = 200,
-C_95: d log<h_n^2>/d log u_n ~ -0.05..-0.1, with a tail over ~50 neighbours
-summing to ~-0.3), so this step is damped, ``step`` = 0.5 by default, and each
-point's step shrinks by 0.7 (down to step/64) whenever its residual grows by
-more than 2% without changing sign, recovering by 1/0.9 per iteration otherwise
-(never above ``step``). It brings the residual down from far away but converges
-slowly.
-
-Once the residual is below ``NEWTON_BELOW`` the iteration switches to inexact
-Newton-Krylov on F = log(<h^2>/h0^2) = 0 in the variables z = log v (s frozen
-during the step), in which the resonance law is linear (F ~ -z): GMRES (at most
-``NEWTON_KRYLOV`` products, relative residual eta by Eisenstat-Walker,
-0.05 <= eta <= 0.3) with EXACT Jacobian-vector products from
-:func:`timesim.solvers.freqdomain.mean_square_jvp` (one more tridiagonal substitution
-per quadrature node) times dC/dz (local). Each point's log v may fall by at
-most ``Z_STEP`` and u rise to ``U_MAX``; the new C is C_100f with f = 1 - u, as
-in the far phase. Steps are backtracked (1, 1/2, .. 1/32) until the model is
-stable and ||F||_2 decreases; if that fails, a fixed-point step is taken and the
-next Newton step gets a Levenberg shift (``MU_MIN``, x4 per failure, halved per
-success). The inexact solve also regularises: rough components that the
-smoothing Jacobian barely sees are left alone.
-
-At a stall (below) the iteration first takes one Newton step from the best iterate
-with the EXACT Jacobian on the block of points that miss the target by more than
-``tol`` (each widened by ``BLOCK_HALF_WIDTH`` neighbours, at most ``BLOCK_MAX``
-columns, one Jacobian-vector product each), solved in least squares with singular
-values below ``BLOCK_RCOND`` x the largest dropped (:func:`_block_newton_step`):
-GMRES's few products leave the rough, point-to-point components of an apex fit
-alone, which this step does resolve. What its linear model leaves (the miss in the
-dropped directions) is the result's ``floor``, named in a stall's status when above
-``tol``; it is not a reason to stop, since a fold (below) also shows as a dropped
-direction, and the plain rule can cross one. If the step is refused (unstable, or
-no decrease of ||F||_2) or gains nothing, the iteration falls back to the plain rule
-itself,
-C <- C + D C_100 (1 - <h^2>/h0^2) with the passive C_100 and D = ``relax_step``
-(:class:`_Relaxation`), from the best iterate, until the residual falls 2% below
-that best; then the steps above resume. ``relax_iter`` caps these steps in all.
-
-A stability guard rejects an update that makes any oscillating mode grow
-(extended modes from the fast eigen path, every localized one from the pole
-search of the quadrature); the eigenvalues of each iterate start the pole
-search of the next. Points in the inactive band keep C = 0 and are left out of
-the residual. A point whose effective friction reaches ``V_MIN`` below its
-target stops the iteration as "stalled: target unreachable"; an end game whose
-residual has not fallen 2% below its best in ``NO_PROGRESS`` iterations, or a far
-phase with no stable update, is a stall: it is handed to the plain rule, and ends
-the iteration ("stalled: no progress" or "stalled: every update ... unstable", with
-the relaxation's outcome appended) once ``relax_iter`` is spent. Every result is
-the best iterate seen, with its worst points.
-
-Measured floor at N = 1000 (zero-derivative kernel (1, 2), white noise): the two
-most basal points share one resonance peak (their rows of the Jacobian agree to
-~5%, so the 2x2 block is nearly singular), so only their common level is
-controllable; their ratio stays 1.8-2.5e-3 from the passive one whatever C does,
-and max |1 - <h^2>/h0^2| cannot go much below ~1e-3 at 5x or 10x, while every
-other point reaches < 1e-4.
-
-Measured failure, blue noise 5x at N = 1000 ("stalled: no progress" at 0.040): at the
-apex-most point <h^2> is not monotone in the point's own u (others held); the stall
-(u = 0.707, 4.0 % short) is next to this branch's best (u = 0.69, 3.8 % short), and
-the target is met only on a steep branch near u = 0.066, beyond a fold, where Newton
-steps from the stall cannot go (README, Exp. 6). The local derivative does not show
-this: d log<h^2>/du there (-0.19, exact JVPs) is 0.13 of an isolated resonance's
--1/u, no weaker than at ordinary points of the coupled model (0.05-0.1, above).
-The plain rule does cross it (the point's miss grows on the way, then its u reaches
-the root at ~0.076): the reason for the stall fallback above. Past the fold, Newton-Krylov
-stalled again at 4.0e-3 (apex points 34.7-35 mm zig-zag between branches, u = 0.05-1.0);
-one exact-Jacobian step on the 27 points around the 7 that missed (from that state,
-by script) left 3.5e-4 everywhere except the two most basal points, whose 2x2 block is
-nearly singular (singular values 2.6 and 0.0057 in C) and whose misses (+2.8e-3,
--2.6e-3) are the floor described above: larger under blue noise than under white.
-Exp. 6 with both parts of the stall handling (2026-12-14): blue 5x ends at 2.75e-3,
-+2.75e-3 and -2.68e-3 at that pair, every other point within 7.8e-5 (floor 2.78e-3).
+The fixed point is that of the plain rule C <- C + D C_100 (1 - <h^2>/h0^2) with <h^2>
+from the frequency-domain solver. The iteration: a damped step on the effective friction
+v = u + s (u = Xi_net(x, w_res), s a re-fitted offset) far from the target, then
+inexact Newton-Krylov on F = log(<h^2>/h0^2) in z = log v with exact Jacobian-vector
+products; at a stall, one exact-Jacobian block step, then the plain rule (the
+relaxation) from the best iterate. Every accepted iterate is stable; the result is the
+best iterate seen. Algorithm, its constants and the measured floors and failures:
+docs/numerics.md (section 7, spectral self-tuning).
 """
 from __future__ import annotations
 
@@ -101,8 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from timesim.model.activity import cancelling_activity
-from timesim.solvers.freqdomain import (mean_square_height, mean_square_jvp, resonance_net_friction,
-                         resonance_poles)
+from timesim.solvers.freqdomain import (mean_square_height, mean_square_jvp,
+                                        resonance_net_friction)
+from timesim.solvers.poles import resonance_poles
 from timesim.model import Model
 from timesim.model.noise import NoiseSpectrum
 from timesim.config.specs import U_MAX, TuningSpec
@@ -110,6 +26,8 @@ from timesim.config.specs import U_MAX, TuningSpec
 
 @dataclass(frozen=True)
 class TuningResult:
+    """What :func:`self_tune` returns: the best model found, its <h^2>, the target and the
+    history."""
     model: Model                 # the model with the best C found (the final one if converged)
     h0: np.ndarray               # m, target RMS height per BM point
     mean_square: np.ndarray      # m^2, <h^2> of that model
@@ -393,7 +311,7 @@ def _fixed_point_step(model, spectrum, quad_tol, poles, active, u, offset, dz):
 
 
 class _Relaxation:
-    """The plain rule of MODEL.md, C <- C + D C_100 (1 - <h^2>/h0^2) (scaled by the
+    """The plain rule, C <- C + D C_100 (1 - <h^2>/h0^2) (scaled by the
     passive C_100, as the online rule), taken from the best iterate when the steps
     above stall, until the residual falls below ``goal``. It follows the adaptation's
     own dynamics, whose miss may grow for a while: so it can cross a fold of the local

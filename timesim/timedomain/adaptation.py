@@ -1,66 +1,17 @@
 """Online adaptation of the hair-cell strength C(x) during a time-domain run.
 
-Rule (MODEL.md "Self-tuning", ``[adaptation]``), per BM point and ensemble member::
+Rule (``[adaptation]``), per BM point and ensemble member::
 
     tau_avg dm/dt = h^2 - m                          (running mean square of h)
     tau_a   dC/dt = S(x) (1 - m / h0(x)^2)           S = C_100(x) (scaled, default) or 1
 
-* ``h0 = target x passive RMS``: sqrt(<h^2>) of the same mechanics with C = 0 for
-  the configured [noise], from :func:`timesim.solvers.freqdomain.mean_square_height`
-  (tol 1e-4), or the explicit ``profile`` (m).
-* ``C_100(x)``: the activity that cancels all local friction at the (self-consistent)
-  resonance, :func:`timesim.model.activity.cancelling_activity` with f = 1. Because
-  |C_100| spans about four decades along x and changes sign with some kernels,
-  the scaled rule gives the same relative speed everywhere (dC/C_100 = dt/tau_a
-  per unit error) and a positive error always reduces friction.
-* ``freeze_after``: C is held from that model time on (m is still tracked).
-  ``clamp`` bounds C / C_100(x), ``clamp_abs`` bounds C. Points inside the
-  [activity] inactive band are not adapted and stay at C = 0.
-* The default clamp keeps the local net friction u = 1 - C/C_100 in
-  [U_MIN_ONLINE, U_MAX] = [1e-3, 4] (reasons: :class:`timesim.config.specs.AdaptationSpec`);
-  a binding clamp changes the rule, so it is reported (:func:`at_clamp`), and an
-  initial C outside it is refused rather than clipped (:meth:`Adaptation.check_initial`).
-
-Discretisation (the choice, and why it does not bias). The update runs inside
-the stepper's kernel after EVERY step, point by point in the back substitution
-(:mod:`timesim.timedomain.step_kernels`), so the next step already uses the new C; it costs a
-few flops per point (no extra sweep, no Python per step). With h_{k+1} the
-displacement after step k::
-
-    m_{k+1} = m_k + a (h_{k+1}^2 - m_k),              a = 1 - exp(-dt / tau_avg)
-    C_{k+1} = clip(C_k + (dt S / tau_a) (1 - m_{k+1} / h0^2), lo, hi)
-
-The EMA is the exact discretisation of the m equation for h^2 held over each
-step (its gain at zero frequency is exactly 1, so <m> = <h^2> with no
-discretisation bias); the C update is forward Euler with step dt, whose
-error is O(dt / tau_a) ~ 1e-6 relative per tau_a (tests/test_adaptation.py
-checks both against the closed-form solution of the rule with h = 0, and the
-kernel against a per-step NumPy reference). Updating every few steps or per
-block instead would only add a lag of the block length; per-step costs
-nothing extra, so there is nothing to trade.
-
-Where the rule reaches its target, and where it falls short (README, exp. 11). At a
-point whose C never touches its clamp, C stays bounded, so the time average of
-1 - m/h0^2 tends to zero and the time-domain <h^2> equals h0^2 (to the drift
-tau_a dC / (C_100 T) over a window T), however <h^2> depends on C. A shortfall comes
-only from time at the clamp: at u = U_MIN_ONLINE, m < h0^2 and C cannot rise. How often
-C gets there is set by two times at the local net friction u = 1 - C/C_100 (scaled rule,
-du/dt = -(1 - m/h0^2)/tau_a):
-
-* tau_h = 1 / (xi u): correlation time of the envelope of h^2 (the resonance's
-  half-width is xi u / 2);
-* T_r = u tau_a / g: the rule's restoring time (g = -d log<h^2>/d log u, 1 for an
-  isolated oscillator, 0.3-0.9 at N = 1000).
-
-The rule averages h^2 over ~T_r, so u fluctuates with relative variance ~ tau_h / T_r
-= g / (xi u^2 tau_a); in a one-point model (mean h^2 relaxing at rate 1/tau_h, m its
-EMA) the loop is linearly stable only if T_r (1/tau_avg + 1/tau_h) > 1.
-:func:`averaging_number` is T_r / tau_h with g = 1: where it is not >> 1, u swings
-to the clamp and the target is missed. It falls as
-1/u^2 toward criticality, so high targets need long tau_a (exp. 11, 5x, N = 1000, number
-at the time-averaged C, 5-95 % over x: tau_a = 10 s, 0.1-3, u/u* swings by ~1.3 RMS, 27 %
-of the time at the clamp, median <h^2>/h0^2 0.92; tau_a = 1000 s from the fixed point,
-9-190, never at the clamp, 1.004).
+with h0 = target x passive RMS (or the ``profile``, m), C_100 the activity that
+cancels all local friction at resonance, ``clamp`` bounds on C / C_100 (the default
+keeps u = 1 - C/C_100 in [U_MIN_ONLINE, U_MAX]), ``clamp_abs`` bounds on C, and C = 0
+in the inactive band. The stepper's kernel applies the update after every step (EMA of
+h^2, forward Euler in C). The discretisation, why it has no bias, and the averaging
+number that predicts where the rule holds its target: docs/numerics.md (section 10,
+online adaptation).
 """
 from __future__ import annotations
 

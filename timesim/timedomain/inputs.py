@@ -49,10 +49,9 @@ import numpy as np
 
 from timesim.jit import jit
 from timesim.model.noise import NoiseSpectrum, noise_spectrum
-from timesim.constants import TWO_PI
+from timesim.constants import P_REF, TWO_PI
 from timesim.config.specs import InputSpec
 
-from timesim.constants import P_REF
 RATE_RTOL = 1e-9  # resampling ratio must reproduce 1/dt to this relative accuracy
 MAX_UP, MAX_DOWN = 10_000, 1_000  # largest polyphase factors (filter length ~ 20 max(up, down))
 

@@ -207,7 +207,7 @@ class RunLoop:
                                                trace_points=r.trace_idx, adapt=ad,
                                                threads=r.threads)
                         bad = self._bad(new)
-                    except ValueError as e:   # C left the range the step allows
+                    except ValueError:        # C left the range the step allows
                         bad, new = True, None
                     if bad:
                         raise _Unstable(self._diagnose(st, W, ad))

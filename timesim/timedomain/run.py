@@ -16,9 +16,11 @@ checkpoints, blow-up diagnosis, stationary start), :mod:`timesim.timedomain.stat
 (batch means) and :mod:`timesim.timedomain.progress` (progress display, signals).
 
 Every chunk ends on a multiple of the step counted from t = 0, so a run cut anywhere
-and resumed ends bit-identical to an uninterrupted run. ``mean_square`` is the
-ensemble mean of h_n^2 after ``burn_in``, its standard error from batch means over
-time and members. A blow-up (non-finite value or |h| above the threshold) stops the
+and resumed ends bit-identical to an uninterrupted run (same library versions and
+machine). ``mean_square`` is the ensemble mean of h_n^2 after ``burn_in``, its
+standard error from batch means over time and members (the passive cochlea's
+slowest extended mode decays at only ~0.1 1/s: from rest, discard a burn-in of
+several 10 s, or use ``start = "stationary"``). A blow-up (non-finite value or |h| above the threshold) stops the
 run with status "unstable", keeping the data up to the start of that chunk; SIGINT
 and SIGTERM commit a checkpoint with status "interrupted" (resumable).
 

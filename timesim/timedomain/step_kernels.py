@@ -1,41 +1,31 @@
 """Numba kernel of the time stepper: plain arrays in, arrays updated in place.
 
-The scheme, the meaning of every coefficient and the array conventions are
-documented in :mod:`timesim.timedomain.stepper`; this module does arithmetic only (no
-validation, no allocation of results, no I/O).
+The scheme and the meaning of every coefficient: docs/numerics.md (section 8,
+time-domain stepper); :mod:`timesim.timedomain.stepper` designs the coefficients and
+validates the inputs; this module does arithmetic only (no validation, no allocation of
+results, no I/O).
 
-Shapes: ``N`` points (point 0 = oval window, padded to the segment size),
-``S`` states per point, ``M`` ensemble members (innermost in the arrays). ``S``
-reaches the kernel as the length of a tuple of zeros (``shape_token(S)``), i.e.
-through the argument *type*: each state size compiles once (cached) with fully
-unrolled loops, and a call dispatches like any other typed call.
-(``numba.literally`` did the same but re-ran type inference on every call:
-~10-20 ms per call.)
+Shapes: ``N`` points (point 0 = oval window, padded to the segment size), ``S`` states
+per point, ``M`` ensemble members (innermost in the arrays). ``S`` reaches the kernel as
+the length of a tuple of zeros (``shape_token(S)``), i.e. through the argument *type*:
+each state size compiles once (cached) with fully unrolled loops.
 
-Members are stepped one at a time over the whole call, each on a contiguous
-copy of its state (:func:`_member`), and spread over numba threads by
-:func:`run_steps_parallel`. With C fixed over the call (no adaptation) the
-midpoint system is factored once per member (:func:`_factor`): what remains on
-the per-step recurrences is a multiply-subtract per point, no division. This
-replaced stepping the members in lockstep (members innermost in the sweep, so
-that their division-bound recurrences overlapped): at N = 1000 the factored
-single-member sweep measured ~12 ns per segment-step against ~16 ns for the old
-lockstep at M = 4 and ~22 ns at M = 1; with adaptation (pivots recomputed every
-step) lockstep at M = 4 and one member at a time measured the same (~19-20 ns),
-and lockstep at M = 2 was slower (A/B runs of both kernels while making the
-change, process CPU time, load average ~0.5; current figures: README, Benchmarks).
+Members are stepped one at a time over the whole call, each on a contiguous copy of its
+state (:func:`_member`), and spread over numba threads by :func:`run_steps_parallel`.
+With C fixed over the call (no adaptation) the midpoint system is factored once per
+member (:func:`_factor`): what remains on the per-step recurrences is a
+multiply-subtract per point, no division.
 
-Online adaptation (optional, :class:`AdaptCoeffs`): after each step, for every
-BM point i and member m, with h the new displacement::
+Online adaptation (optional, :class:`AdaptCoeffs`): after each step, for every BM point
+i and member m, with h the new displacement::
 
     msq[i, m] += a (h^2 - msq[i, m])                       (EMA of h^2)
     C[i, m] = clip(C[i, m] + rate[i] (1 - msq[i, m] inv_h0sq[i]), lo[i], hi[i])
 
-in a separate pass over the points after the back substitution (stores to C
-inside the sweep, or reading the arrays through the tuple per point, made the
-step 2-3x slower; this pass costs ~1-3 ns per point, measured at N = 1000), so
-the next step already uses the new C. With ``ad = None`` those branches are
-pruned at compile time and the kernel is the plain (factored) stepper.
+in a separate pass over the points after the back substitution (stores to C inside the
+sweep, or reading the arrays through the tuple per point, make the step 2-3x slower),
+so the next step already uses the new C. With ``ad = None`` those branches are pruned at
+compile time and the kernel is the plain (factored) stepper.
 """
 from __future__ import annotations
 

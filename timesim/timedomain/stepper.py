@@ -6,98 +6,23 @@ Phases (CARFAC style)::
     st = init_state(co, n_members=4)               # X = 0, C from the model
     gens = member_generators(seed, 4)              # one PCG64 stream per member
     st, out = run_segment(co, st, noise=white_noise(gens, 10_000, sigma, co.dt))
-    st.mean_square()                               # running <h_n^2>, (N-1, M)
+    st.mean_square()                               # running <h_n^2>, (n_bm, M)
     st, out = run_segment(co, st._replace(msq=m0), noise=W, adapt=coeffs)
-                                                   # online C(x) update (timesim.timedomain.adaptation)
+                                                   # online C(x) update (adaptation.py)
 
-Array conventions. A point n = 0..N-1 carries ``s = 2 + m`` states (m kernel
-exponentials); point 0 is the oval window, (v_ow, d_ow, 0, ..), padded with
-states that stay exactly 0; a BM point is (v_n, h_n, q_1n .. q_mn). The state
-``X`` has shape (N, s, M) for M ensemble members, member index innermost
-(the kernel steps each member on a contiguous copy; ``threads`` spreads them
-over cores). :func:`to_statespace` maps it to the flat vector of
-:mod:`timesim.solvers.statespace` (shape (n_states, M)). Per-BM-point arrays (C, h2_sum)
-have shape (N-1, M); traces are time-first, (n_rec, P, M) for P trace points.
-Units SI.
+Array conventions. A point n = 0..N-1 carries ``s = 2 + m`` states (``model.n_local``);
+point 0 is the oval window, (v_ow, d_ow, 0, ..), padded with states that stay exactly
+0; a BM point is its element's local state. The state ``X`` has shape (N, s, M) for M
+ensemble members, member index innermost. :func:`to_statespace` maps it to the flat
+vector of :mod:`timesim.solvers.statespace` (shape (n_states, M)). Per-BM-point arrays
+(C, h2_sum) have shape (n_bm, M); traces are time-first, (n_rec, P, M) for P trace
+points. Units SI.
 
-Scheme
-------
-From :mod:`timesim.solvers.statespace`: dX/dt = D X + B p + b0 P, with the fluid
-constraint F p = E dX/dt (E picks the velocity rows), hence J and b. One
-step k -> k+1 of length dt, h = dt/2, midpoint Y = (X_k + X_{k+1})/2::
-
-    X_{k+1} = X_k + dt (D Y + B p + b0 u_k),    F p = E (D Y + B p + b0 u_k)        (1)
-
-p is the pressure of the midpoint state, u_k the step-mean input pressure.
-Since p depends linearly on (Y, u), (1) is the implicit midpoint rule for
-dX/dt = J X + b P, which for a linear system is the trapezoidal rule::
-
-    (I - hJ) Y = X_k + h b u_k,   X_{k+1} = 2Y - X_k
-    X_{k+1} = A X_k + B_w W_k,    A = (I - hJ)^{-1} (I + hJ),  B_w = (I - hJ)^{-1} b,  W_k = dt u_k
-
-A is the Cayley transform of J: eigenvalues mu = (1 + h lam)/(1 - h lam), so
-|mu| < 1 exactly when Re lam < 0 (A-stable; neutral modes stay neutral, growing
-ones grow). Deterministic order 2 (local error dt^3 J^3 X / 12); strong order 1
-with the additive noise below.
-
-Pressure elimination (never a dense J). Each point n has local state z_n
-(velocity at local index 0), local block D_n and pressure coupling e_0/sigma_n
-(sigma_ow or sigma_bm, read from statespace's B); the input adds G_me u to the
-OW pressure: pi_n = p_n + inj_n u with inj = (G_me, 0, .., 0) from b0. With
-G_n = (I - h D_n)^{-1} the local rows of (1) give::
-
-    Y_n = G_n z_n + (h/sigma_n) pi_n G_n e_0.
-
-The velocity row of (1) reads Y_v = z_v + h a_n with a_n = (F p)_n the
-midpoint acceleration; using G_n - I = h G_n D_n (no cancellation)::
-
-    a_n = ell_n . z_n + gam_n pi_n,   ell_n = row 0 of G_n D_n,  gam_n = G_n[0,0]/sigma_n,
-
-so the pressure solves ONE tridiagonal system per step, F with its diagonal
-lowered by gam::
-
-    F_{n,n-1} p_{n-1} + (F_nn - gam_n) p_n + F_{n,n+1} p_{n+1} = ell_n . z_n + gam_n inj_n u
-
-(p_N = 0), and then z'_n = 2 Y_n - z_n = Phi_n z_n + psi_n pi_n with
-Phi_n = G_n (I + h D_n) and psi_n = (2h/sigma_n) G_n e_0. F_nn < 0 and
-|F_nn| >= |F_{n,n-1}| + |F_{n,n+1}|, so the system is strictly diagonally
-dominant whenever every gam_n > 0 (checked by :func:`run_segment`); with C = 0,
-gam_n = 1/(sigma_n (1 + h xi_n + h^2 K_n)) for a BM point. Thomas' algorithm
-without pivoting: O(N) per step; while C is fixed (no adaptation) the system is
-factored once per kernel call, leaving no division in the per-step sweep.
-
-Activity. statespace gives D_n = D0_n + C_n D1_n, and D1_n has rank 1 for
-every kernel (q rows driven by h, or the derivative kernel's friction term),
-D1_n = a_n b_n^T (factored numerically in :func:`design_stepper`, which fails
-on a rank-2 D1). With G0_n = (I - h D0_n)^{-1}, g = G0 a, k^T = b^T G0,
-beta = b . g, Sherman-Morrison gives G_n = G0 + h eps g k^T with
-eps = C/(1 - h beta C), hence::
-
-    ell = ell0 + eps g_0 k,   gam = gam0 + eps g_0 h k_0 / sigma,
-    Phi z + psi pi = Phi0 z + psi0 pi + 2 h eps g (k . z + (h/sigma) k_0 pi).
-
-C enters through one division per point and step, so C(x) may change every
-step (pass it as an array; it is read at every step) at no extra cost. The
-C = 0 parts (Phi0, psi0, ell0, gam0) are the only per-dt precomputation.
-
-Input
------
-* White noise, <P(t) P(t')> = sigma^2 delta(t - t') (sigma in Pa s^1/2): the
-  input of step k is W_k = integral of P over the step, iid N(0, sigma^2 dt),
-  drawn outside the kernel (:func:`white_noise`, Pa s) and entering (1) as the
-  step-mean pressure u_k = W_k / dt. With this injection the stationary
-  covariance of the discrete chain is EXACTLY the continuous one at every dt:
-  if J P + P J^T + sigma^2 b b^T = 0, then
-  P - A P A^T = (I - hJ)^{-1} [-2h (J P + P J^T)] (I - hJ)^{-T}
-  = sigma^2 dt B_w B_w^T, the discrete Lyapunov equation. So <h_n^2> (any
-  quadratic mean) has no discretisation error; dt only distorts dynamics:
-  mode frequencies (omega_d = (2/dt) atan(omega dt/2) for small damping) and
-  decay rates (gamma_d = gamma / (1 + (omega dt/2)^2)), hence correlation times.
-* Deterministic pressure samples P_k at the step times t_k: u_k = (P_k + P_{k+1})/2
-  (trapezoidal), so X(z) = H(s) P(z) with s = (2/dt)(z - 1)/(z + 1): the bilinear
-  transform, i.e. a tone at omega gets exactly the continuous response at
-  omega_a = (2/dt) tan(omega dt/2). Do not feed white noise as samples: its
-  stationary variance is then low by about 1/(1 + (omega dt/2)^2) per resonance.
+The scheme (A-stable Cayley map of J, deterministic order 2), the pressure elimination
+to one tridiagonal solve per step, the rank-one Sherman-Morrison update that lets C
+change at every step, the exact stationary covariance under white noise (W_k, Pa s, the
+integral of P over a step) and the bilinear transform of sampled deterministic input:
+docs/numerics.md (section 8, time-domain stepper).
 """
 from __future__ import annotations
 
@@ -110,7 +35,8 @@ import numpy as np
 from timesim.timedomain.step_kernels import (AdaptCoeffs, Recording, StepCoeffs, run_steps,
                                              run_steps_parallel, shape_token)
 from timesim.model import Model
-from timesim.solvers.statespace import layout, local_dynamics, pressure_matrix, segment_blocks, state_scaling
+from timesim.solvers.statespace import (layout, local_dynamics, pressure_matrix,
+                                        segment_blocks, state_scaling)
 
 order = 2            # deterministic order of the scheme
 strong_order = 1.0   # with additive noise
@@ -165,6 +91,7 @@ class State(NamedTuple):
 
     @property
     def n_members(self) -> int:
+        """M, the ensemble members."""
         return self.X.shape[2]
 
     def mean_square(self) -> np.ndarray:
@@ -173,6 +100,9 @@ class State(NamedTuple):
 
 
 class Outputs(NamedTuple):
+    """What :func:`run_segment` records: h traces (m) at the recorded steps, and
+    whether X stayed finite."""
+
     trace: np.ndarray       # (n_rec, P, M) m, h at the P trace points after recorded steps
     trace_step: np.ndarray  # (n_rec,) global step index of each recorded row
     finite: bool            # False if the state holds inf/nan at the end of the segment
@@ -410,7 +340,8 @@ def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
     (NUMBA_NUM_THREADS caps it; one member gets one thread) when the call has at least
     ``PARALLEL_MIN_WORK`` segment-steps; the result is bit-identical to ``threads = 1``.
 
-    ``adapt`` (:class:`timesim.timedomain.step_kernels.AdaptCoeffs`, see :mod:`timesim.timedomain.adaptation`):
+    ``adapt`` (:class:`~timesim.timedomain.step_kernels.AdaptCoeffs`, see
+    :mod:`timesim.timedomain.adaptation`):
     after every step, update ``state.msq`` (required, (N-1, M)) and ``C`` by the
     online rule of :mod:`timesim.timedomain.step_kernels`; the new state carries both.
     """

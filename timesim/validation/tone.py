@@ -7,8 +7,7 @@ import math
 
 import numpy as np
 
-from timesim.constants import TWO_PI
-from timesim.constants import P_REF
+from timesim.constants import P_REF, TWO_PI
 from timesim.validation.common import U_ROUND, worst_point_check
 
 def check_tone(model, co, chain, freq_hz, level_db, ramp_s, budget, progress):

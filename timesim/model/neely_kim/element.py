@@ -52,7 +52,7 @@ def profile(triple, x) -> np.ndarray:
 class NeelyKimModel(Grid):
     """Designed Neely-Kim coefficients (read-only, SI); build with :func:`design`.
 
-    Same per-point conventions as the box Model (length M = N - 1, index n - 1).
+    Same per-point conventions as the box Model (length n_bm = N - 1, index n - 1).
     ``C`` is gamma at every point; ``w_res`` the local resonance of each element,
     activity included: the lowest w > 0 with Re Z_n(w) = 0 (see :func:`impedance`).
     """
@@ -64,19 +64,21 @@ class NeelyKimModel(Grid):
     n_local: ClassVar[int] = 4               # states per element: v_b, xi_b, v_t, xi_t
     params: NeelyKimParams
     x: np.ndarray        # m
-    prof: dict           # name -> (M,) SI profile values k1 .. c4
+    prof: dict           # name -> (n_bm,) SI profile values k1 .. c4
     C: np.ndarray        # 1, gamma per point
     w_res: np.ndarray    # rad/s
 
     # ------------------------------------------------------------ fluid
     @property
     def a_bm(self) -> float:
+        """H / (2 rho beta dx^2), 1/(kg m^-2 s^2): the fluid coupling of the BM rows."""
         p = self.params
         beta = p.b if p.fluid_coupling == "b" else 1.0
         return p.H / (2 * p.rho * beta * self.dx ** 2)
 
     @property
     def a_ow(self) -> float:
+        """+-1 / (2 rho r dx): the fluid coupling of the stapes row (sign: stapes_sign)."""
         p = self.params
         r = p.A_s / (p.W * p.H) if p.stapes_area == "as_written" else 1.0
         sign = 1.0 if p.stapes_sign == "reciprocal" else -1.0
@@ -85,15 +87,18 @@ class NeelyKimModel(Grid):
     # ------------------------------------------------------------ OW (stapes) element
     @property
     def sigma_ow(self) -> float:
+        """kg/m^2, stapes mass m_m (the OW element with d = -xi_s)."""
         return self.params.m_m
 
     @property
     def xi_ow(self) -> float:
+        """1/s, c_m / m_m."""
         p = self.params
         return p.c_m / p.m_m
 
     @property
     def w_ow(self) -> float:
+        """rad/s, sqrt(k_m / m_m)."""
         p = self.params
         return float(np.sqrt(p.k_m / p.m_m))
 
@@ -117,10 +122,12 @@ class NeelyKimModel(Grid):
 
     @property
     def K(self) -> np.ndarray:
+        """1/s^2, k1 / m1: the BM alone, per unit mass."""
         return self.prof["k1"] / self.prof["m1"]
 
     @property
     def xi(self) -> np.ndarray:
+        """1/s, c1 / m1: the BM friction per unit mass."""
         return self.prof["c1"] / self.prof["m1"]
 
     @property
@@ -130,13 +137,14 @@ class NeelyKimModel(Grid):
 
     @property
     def terms(self) -> KernelTerms:
-        M = self.x.size
-        z = np.zeros((0, M))
-        return KernelTerms(z, z, np.zeros(M), np.zeros(M))
+        """No hair-cell kernel states (the activity enters the element blocks)."""
+        n_bm = self.x.size
+        z = np.zeros((0, n_bm))
+        return KernelTerms(z, z, np.zeros(n_bm), np.zeros(n_bm))
 
     @property
     def tm(self) -> np.ndarray:
-        """(10, M): k1 .. c4 times g / sigma_bm, the coefficients of Z_n (``_freq``)."""
+        """(10, n_bm): k1 .. c4 times g / sigma_bm, the coefficients of Z_n (``_freq``)."""
         f = self.params.g / self.sigma_bm
         return np.ascontiguousarray([self.prof[k] * f for k in TM_ROWS])
 
@@ -146,24 +154,25 @@ class NeelyKimModel(Grid):
         return float(self.w_res[-1])
 
     def impedance(self, omega) -> np.ndarray:
-        """Z_n(w) = P / (sigma_bm xi_b) (1/s^2), shape (len(omega), M)."""
+        """Z_n(w) = P / (sigma_bm xi_b) (1/s^2), shape (len(omega), n_bm)."""
         w = np.atleast_1d(np.asarray(omega, complex))[:, None]
         return impedance_from(self.tm, self.C, w)
 
     def impedance_at(self, omega) -> np.ndarray:
-        """Z_n(omega[..., n]) (1/s^2) at one frequency per point, omega (M,) or (k, M)."""
+        """Z_n(omega[..., n]) (1/s^2) at one frequency per point, omega (n_bm,) or (k, n_bm)."""
         w = np.broadcast_to(np.asarray(omega, complex), np.broadcast_shapes(
             np.shape(omega), self.x.shape))
         return impedance_from(self.tm, self.C, w)
 
     def segment_blocks(self):
-        """(D0, D1, ow): D_n = D0_n + gamma D1_n on (v_b, xi_b, v_t, xi_t), ow on (v_ow, d_ow)."""
+        """(D0, D1, ow): D_n = D0_n + gamma D1_n on (v_b, xi_b, v_t, xi_t), ow on (v_ow,
+        d_ow)."""
         p = self.params
         g = p.g
         q = self.prof
-        M = self.x.size
-        D0 = np.zeros((M, 4, 4))
-        D1 = np.zeros((M, 4, 4))
+        n_bm = self.x.size
+        D0 = np.zeros((n_bm, 4, 4))
+        D1 = np.zeros((n_bm, 4, 4))
         gm1 = g * q["m1"]
         D0[:, 0, 0] = -(g * q["c1"] + g * q["c3"]) / gm1
         D0[:, 0, 1] = -(g * q["k1"] + g * q["k3"]) / gm1
@@ -184,8 +193,8 @@ class NeelyKimModel(Grid):
 
     def state_scaling(self) -> np.ndarray:
         """Diagonal T (X = T Y) making T^{-1} J T well scaled: displacements by 1/w."""
-        M = self.x.size
-        T = np.ones(2 + 4 * M)
+        n_bm = self.x.size
+        T = np.ones(2 + 4 * n_bm)
         T[1] = 1 / self.w_ow
         q = self.prof
         T[3::4] = 1 / np.sqrt(q["k1"] / q["m1"])
@@ -211,7 +220,7 @@ class NeelyKimModel(Grid):
 
 
 def impedance_from(tm, gamma, w) -> np.ndarray:
-    """Z_n(w) from the ``tm`` rows (10, M) and gamma (M,) at w (k, M) (complex ok)."""
+    """Z_n(w) from the ``tm`` rows (10, n_bm) and gamma (n_bm,) at w (k, n_bm) (complex ok)."""
     k1, c1, m1, k2, c2, m2, k3, c3, k4, c4 = tm
     s = 1j * w
     z1 = k1 + c1 * s + m1 * s * s
