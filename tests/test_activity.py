@@ -40,7 +40,7 @@ def test_exponential_resonance_shift_is_analytic(model_factory):
     m = model_factory(kernel="exponential", activity='type = "cancel"\nf = 0.99')
     r = m.terms.r[0]
     assert np.allclose(m.w_res ** 2, m.K + 0.99 * m.xi * r, rtol=1e-12)
-    # the shift is far from negligible near the apex (MODEL.md): several percent
+    # the shift is far from negligible near the apex (docs/model.md): several percent
     assert m.w_res[-1] / np.sqrt(m.K[-1]) - 1 > 0.02
 
 

@@ -54,7 +54,7 @@ def impedance_at(model, w, n):
 
 @pytest.mark.parametrize("kernel, states", [
     ("exponential", lambda N: 3 * N - 1),
-    ("zero_derivative", lambda N: 2 + 4 * (N - 1)),  # MODEL.md's "4N-1" is off by one
+    ("zero_derivative", lambda N: 2 + 4 * (N - 1)),  # 2 + 4(N - 1) states: 4N - 2, not 4N - 1
     ("derivative", lambda N: 2 * N),
 ])
 def test_state_count(kernel, states):

@@ -81,7 +81,7 @@ def test_bad_option_fails_before_computing(tmp_path, option, match, capsys):
 
 def test_mode_structure_picks_and_shapes(tmp_path):
     """The picked localized modes are those nearest the requested frequencies, and each
-    shape peaks where the mode's frequency meets the local resonance (MODEL.md: a
+    shape peaks where the mode's frequency meets the local resonance (docs/model.md: a
     localized mode peaks where w_res_pas(x) = Im lambda), within a few grid spacings."""
     p = _write(tmp_path, 'kind = "mode_structure"\nlocalized_hz = [500.0, 3000.0]\n'
                'map_n_freq = 8', "[model]\nN = 120\n[activity]\ntype = \"cancel\"\nf = 0.5\n")

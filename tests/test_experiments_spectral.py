@@ -1,4 +1,4 @@
-"""Physical properties of the spectral experiment kinds of issue 4 (Exps. 2, 4-8, 10),
+"""Physical properties of the spectral experiment kinds (Exps. 2, 4-8, 10 of docs/experiments.md),
 each checked on a small variant of its runs/experiments file against theory or an
 independent route."""
 from __future__ import annotations

@@ -50,7 +50,7 @@ def _tuned(target: float):
 @pytest.mark.parametrize("target", [5.0, 10.0])
 def test_self_tuning_converges_at_N_1000(target):
     """The issue's demonstration: white noise, zero-derivative kernel (1, 2), from
-    C = 0, to h0 = 5x and 10x passive RMS at N = 1000 (3-4 min each, 2026-12-14).
+    C = 0, to h0 = 5x and 10x passive RMS at N = 1000 (3-4 min each).
 
     tol = 2e-3, not 1e-3: the two most basal points share one resonance peak and
     their <h^2> ratio stays 1.8-2.5e-3 from the passive one (measured at 5x and 10x,
@@ -69,7 +69,7 @@ def test_online_rule_holds_the_spectral_fixed_point_at_N_1000():
     fixed point C* with tau_a = 1000 s (averaging number ~10-200, adaptation.py) keeps
     every point's time-domain <h^2> within N_SIGMA = 4 AR(1)-corrected standard
     errors of self_tune's h0^2 = (5x passive RMS)^2 (the run computes its own h0 the
-    same way). 100 model-s, burn-in 20 s: ~3 min after the 5x self_tune (2026-12-14)."""
+    same way). 100 model-s, burn-in 20 s: ~3 min after the 5x self_tune."""
     from timesim.config.loader import load_config
     from timesim.timedomain.statistics import ar1_stderr, batch_lag1
     from timesim.timedomain.run import run

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from timesim.commands.outcome import CommandError
 
 SPEC_FORMS = "a:b:n[:log|lin] (n >= 2 values from a to b) or a comma list v1,v2,..."
 SWEEP_PASSTHROUGH = ("fast", "vectors", "tol", "freq", "level")
+RESULT_COMMANDS = ("modes", "spectrum", "tune", "tone")   # they write a result file (--out)
 
 
 def _config(args):
@@ -196,6 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     def out(p):
         p.add_argument("--out", metavar="F.h5", help="write the results to this HDF5 file")
+        p.add_argument("--force", action="store_true",
+                       help="replace an existing --out file (never one a live run writes)")
 
     parser = argparse.ArgumentParser(
         prog="timesim", description="Active 1D cochlea model: eigenmodes, noise spectra, "
@@ -314,6 +318,9 @@ def main(argv=None) -> int:
         parser.error(f"--tol {args.tol}: must be in (0, 1)")
     try:
         if getattr(args, "out", None):     # --out a/b/F.h5 makes a/b/ as needed
+            if args.command in RESULT_COMMANDS:
+                from timesim.files.results import check_out
+                check_out(args.out, args.force)   # before any work, not after it
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         summary, human, status = args.func(args)
     except CommandError as e:
@@ -329,7 +336,12 @@ def main(argv=None) -> int:
     except RuntimeError as e:
         print(f"timesim: error: {e}", file=sys.stderr)
         return 1
-    fmt.emit(args.json, summary, human)
+    try:
+        fmt.emit(args.json, summary, human)
+        sys.stdout.flush()
+    except BrokenPipeError:          # e.g. `timesim ... --json | head -c 10`: exit quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     return status
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -100,23 +101,52 @@ def write_result(path, kind: str, config_text: str,
     import h5py
 
     path = Path(path)
-    with h5py.File(path, "w") as f:
-        f.attrs["timesim_version"] = _version()
-        f.attrs["kind"] = kind
-        f.attrs["created_utc"] = _dt.datetime.now(_dt.timezone.utc).isoformat(
-            timespec="seconds")
-        for k, v in (attrs or {}).items():
-            f.attrs[k] = _attr_value(v)
-        text = h5py.string_dtype("utf-8")
-        f.create_dataset("config", data=config_text, dtype=text)
-        if config_resolved is not None:
-            f.create_dataset("config_resolved", data=config_resolved, dtype=text)
-        for name, spec in datasets.items():
-            if not 2 <= len(spec) <= 3:
-                raise ValueError(f"write_result: dataset {name!r} needs (data, units) or "
-                                 "(data, units, description)")
-            write_dataset(f, name, *spec[:2], description=spec[2] if len(spec) == 3 else None)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            _fill(f, kind, config_text, datasets, attrs, config_resolved)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path
+
+
+def check_out(path, force: bool) -> None:
+    """Refuse to replace the file ``path`` (ValueError naming it): when it exists
+    without ``force``, and even with it while a live process writes it (a run file)."""
+    from timesim.files.runfile import is_run_file, refuse_if_live
+
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"--out {path}: is a directory; name a file")
+    if not path.exists():
+        return
+    if not force:
+        raise ValueError(f"--out {path}: exists; use --force to replace it")
+    if is_run_file(path):
+        refuse_if_live(path, "replacing it")
+
+
+def _fill(f, kind, config_text, datasets, attrs, config_resolved) -> None:
+    """The layout of the module doc in the open file ``f``."""
+    import h5py
+
+    f.attrs["timesim_version"] = _version()
+    f.attrs["kind"] = kind
+    f.attrs["created_utc"] = _dt.datetime.now(_dt.timezone.utc).isoformat(
+        timespec="seconds")
+    for k, v in (attrs or {}).items():
+        f.attrs[k] = _attr_value(v)
+    text = h5py.string_dtype("utf-8")
+    f.create_dataset("config", data=config_text, dtype=text)
+    if config_resolved is not None:
+        f.create_dataset("config_resolved", data=config_resolved, dtype=text)
+    for name, spec in datasets.items():
+        if not 2 <= len(spec) <= 3:
+            raise ValueError(f"write_result: dataset {name!r} needs (data, units) or "
+                             "(data, units, description)")
+        write_dataset(f, name, *spec[:2], description=spec[2] if len(spec) == 3 else None)
 
 
 @dataclass(frozen=True, eq=False)

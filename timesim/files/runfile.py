@@ -42,7 +42,9 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import os
+import shutil
 import socket
 import time
 from pathlib import Path
@@ -56,6 +58,7 @@ GZIP_LEVEL = 1          # the fastest level; shuffle first (cost: benchmarks/run
 CHUNK_BYTES = 1 << 20   # target size of one series chunk
 FLUSH_BYTES = 64 << 20  # write buffered rows once they exceed this, even between checkpoints
 STATUSES = ("running", "completed", "interrupted", "unstable", "failed")
+SPACE_MARGIN = 8 << 20  # bytes left free beyond a write's estimate (metadata, chunk rounding)
 _FILTERS = {"gzip": dict(compression="gzip", compression_opts=GZIP_LEVEL, shuffle=True),
             "lzf": dict(compression="lzf", shuffle=True),
             "none": {}}
@@ -94,6 +97,24 @@ def _series_chunks(row_shape, itemsize):
     row = int(np.prod(row_shape, dtype=np.int64)) * itemsize
     n = max(1, min(4096, CHUNK_BYTES // max(row, 1)))
     return (n, *row_shape)
+
+
+class DiskFullError(OSError):
+    """The run file's disk has too little free space for the next write; nothing of that
+    write was made, so the file holds its last checkpoint intact."""
+
+
+def ensure_space(path: Path, nbytes: int) -> None:
+    """DiskFullError unless the file system of ``path`` has ``2 nbytes`` plus
+    ``SPACE_MARGIN`` bytes free (checked before every write of a run file: a write that
+    fails half-way inside HDF5 is not always reported)."""
+    free = shutil.disk_usage(Path(path).parent).free
+    need = 2 * int(nbytes) + SPACE_MARGIN
+    if free < need:
+        raise DiskFullError(errno.ENOSPC, f"{path}: no space for the next write "
+                            f"({free / 2**20:.3g} MiB free, ~{need / 2**20:.3g} MiB needed); "
+                            "the file keeps its last checkpoint: free space, then "
+                            f"`timesim resume {path}`")
 
 
 def pid_alive(pid: int) -> bool:
@@ -138,9 +159,12 @@ class RunWriter:
         or "auto": gzip except for the ``bulky`` series (chunked, uncompressed)."""
         h5py = _h5()
         path = Path(path)
+        ensure_space(path, sum(np.asarray(v[0]).nbytes for v in static.values()))
         if path.exists() and not overwrite:
             raise ValueError(f"{path}: exists; pass overwrite (CLI: --force) to replace it, "
                              "or resume it")
+        if path.exists() and is_run_file(path):
+            refuse_if_live(path, "replacing it")
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         f = h5py.File(tmp, "w", libver="latest")
         try:
@@ -217,7 +241,7 @@ class RunWriter:
         except BlockingIOError:
             raise
         except OSError:          # left open by a dead writer: rewrite a clean copy
-            _refuse_if_live(path)
+            refuse_if_live(path)
             recover(path)
             f = _open_write(path)
         try:
@@ -244,6 +268,8 @@ class RunWriter:
     def write_rows(self) -> None:
         """Write the buffered rows after each series' valid rows (readers see them only
         once a checkpoint counts them)."""
+        if self._buf_bytes:
+            ensure_space(self.path, self._buf_bytes)
         g = self.f["series"]
         for name, parts in self._buf.items():
             if not parts:
@@ -283,6 +309,20 @@ class RunWriter:
         self.f["message"][...] = _fixed(message, MESSAGE_LEN)
         if C_mean is not None:
             self.f["C"][...] = C_mean
+        self.f.flush()
+
+    def mark(self, status: str, message: str) -> None:
+        """Set the status and message of the last checkpoint in place (no other write:
+        the way to record a failure to write, e.g. a full disk)."""
+        for buf in self._buf.values():
+            buf.clear()
+        self._buf_bytes = 0
+        if self.active >= 0:
+            sg = self.f[f"checkpoint/slot{self.active}"]
+            sg["status"][...] = _fixed(status, STATUS_LEN)
+            sg["message"][...] = _fixed(message, MESSAGE_LEN)
+        self.f["status"][...] = _fixed(status, STATUS_LEN)
+        self.f["message"][...] = _fixed(message, MESSAGE_LEN)
         self.f.flush()
 
     def close(self) -> None:
@@ -439,12 +479,23 @@ def _checkpoint_of(path) -> dict:
         return read_checkpoint(f)
 
 
-def _refuse_if_live(path: Path) -> None:
+def refuse_if_live(path: Path, action: str = "resuming") -> None:
+    """ValueError if the run file ``path`` is being written by another live process on
+    this host (its checkpoint says running and names that process)."""
     ck = _retry_read(lambda: _checkpoint_of(path))
     if ck and ck.get("status") == "running" and ck.get("host") == socket.gethostname() \
             and int(ck.get("pid", -1)) != os.getpid() and pid_alive(int(ck["pid"])):
         raise ValueError(f"{path}: is being written by process {int(ck['pid'])}, still "
-                         "running; stop it (SIGTERM) before resuming")
+                         f"running; stop it (SIGTERM) before {action}")
+
+
+def is_run_file(path) -> bool:
+    """True if ``path`` is an HDF5 file whose root attribute ``kind`` is "run"."""
+    try:
+        with _open_read(path) as f:
+            return _text(f.attrs.get("kind", "")) == "run"
+    except (OSError, ValueError):
+        return False
 
 
 def recover(path) -> None:

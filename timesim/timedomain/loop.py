@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from timesim.files.runfile import DiskFullError
 from timesim.timedomain.plan import RunPlan
 from timesim.timedomain.progress import Progress, stop_on_signals
 from timesim.timedomain.statistics import batch_statistics
@@ -238,13 +239,19 @@ class RunLoop:
             if isinstance(e, KeyboardInterrupt):
                 self.commit("interrupted", "KeyboardInterrupt (second signal) at t = "
                             f"{self.state.step * r.dt:.6g} s", wall)
+            elif isinstance(e, DiskFullError):
+                self.w.mark("failed", e.strerror)
             else:
                 self.commit("failed", f"{type(e).__name__}: {e}", wall)
             bar.close()
             raise
         bar.update(self.state.step)
         bar.close()
-        self.commit(status, message, time.perf_counter() - t0)
+        try:
+            self.commit(status, message, time.perf_counter() - t0)
+        except DiskFullError as e:
+            self.w.mark("failed", e.strerror)
+            raise
         wall = time.perf_counter() - t0      # the final commit (buffered rows) included
         return status, message, wall, flag[0]
 

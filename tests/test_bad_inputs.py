@@ -1,0 +1,105 @@
+"""Bad inputs and unsafe outputs get a clear error and lose nothing.
+
+Table-driven: each row is the command line, the exit status and a fragment the
+one-line message (stderr) must contain. ``{out}`` is an existing result file,
+``{dir}`` a directory.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from timesim.cli.main import main
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = str(ROOT / "runs" / "quickstart.toml")
+SMALL = ["--set", "model.N=30"]
+
+CASES = [
+    # an existing --out is never replaced without --force (checked before any work)
+    (["modes", QUICK, *SMALL, "--out", "{out}"], 2, "exists; use --force to replace it"),
+    (["spectrum", QUICK, *SMALL, "--out", "{out}"], 2, "exists; use --force to replace it"),
+    (["tone", QUICK, *SMALL, "--freq", "1000", "--out", "{out}"], 2, "exists; use --force"),
+    (["modes", QUICK, *SMALL, "--out", "{dir}"], 2, "is a directory; name a file"),
+    # tone arguments: finite, in range
+    (["tone", QUICK, *SMALL, "--freq", "1000", "--level", "nan"], 2, "--level nan: must be in"),
+    (["tone", QUICK, *SMALL, "--freq", "1000", "--level", "1e6"], 2,
+     "--level 1000000.0: must be in [-100, 194] dB SPL"),
+    (["tone", QUICK, *SMALL, "--freq", "0"], 2, "freq_hz = 0.0: must be > 0"),
+    (["tone", QUICK, *SMALL, "--freq", "inf"], 2, "freq_hz = inf: must be > 0"),
+]
+
+
+@pytest.fixture
+def files(tmp_path):
+    out = tmp_path / "old.h5"
+    out.write_bytes(b"a file that must survive")
+    d = tmp_path / "folder"
+    d.mkdir()
+    return {"out": str(out), "dir": str(d)}
+
+
+@pytest.mark.parametrize("argv, status, fragment", CASES, ids=[" ".join(c[0][:1] + c[0][3:])
+                                                               for c in CASES])
+def test_bad_input_is_refused_by_name(capsys, files, argv, status, fragment):
+    argv = [a.format(**files) for a in argv]
+    assert main(argv) == status
+    err = capsys.readouterr().err
+    assert err.startswith("timesim: error: ") and fragment in err, err
+    assert Path(files["out"]).read_bytes() == b"a file that must survive"
+
+
+def test_force_replaces_a_result_file(capsys, files):
+    assert main(["modes", QUICK, *SMALL, "--out", files["out"], "--force", "--json"]) == 0
+    from timesim.files.results import read_result
+    assert read_result(files["out"]).attrs["kind"] == "modes"
+
+
+def test_a_tone_above_every_place_has_no_place(capsys):
+    assert main(["tone", QUICK, *SMALL, "--freq", "50000", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["place_x_m"] is None
+
+
+def test_a_closed_pipe_ends_quietly():
+    """``timesim ... --json | head -c 10``: no traceback, the SIGPIPE status."""
+    p = subprocess.Popen([sys.executable, "-m", "timesim.cli", "modes", QUICK, *SMALL,
+                          "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.read(10)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 128 + signal.SIGPIPE
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+def test_a_live_run_file_is_never_replaced(tmp_path):
+    """While ``timesim run`` writes a file, neither ``run --force`` nor ``modes --out
+    --force`` may replace it; the running job completes undisturbed."""
+    run_file = tmp_path / "live.h5"
+    cmd = [sys.executable, "-m", "timesim.cli"]
+    writer = subprocess.Popen(cmd + ["run", str(ROOT / "runs" / "run_white.toml"), "--out",
+                                     str(run_file), "--quiet", "--set", "simulation.duration=60",
+                                     "--set", "checkpoint.every=0.05"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.time() + 240
+        while not run_file.exists() and time.time() < deadline and writer.poll() is None:
+            time.sleep(0.2)
+        assert run_file.exists(), writer.stderr.read().decode()
+        for argv in (["run", str(ROOT / "runs" / "run_white.toml"), "--out", str(run_file),
+                      "--force", "--quiet"],
+                     ["modes", QUICK, *SMALL, "--out", str(run_file), "--force"]):
+            p = subprocess.run(cmd + argv, capture_output=True, text=True, timeout=240)
+            assert p.returncode == 2, (argv, p.stderr)
+            assert f"is being written by process {writer.pid}" in p.stderr, p.stderr
+            assert writer.poll() is None
+    finally:
+        writer.send_signal(signal.SIGTERM)
+        writer.wait(timeout=60)
+    from timesim.timedomain.run import info
+    assert info(run_file)["status"] == "interrupted"
+    assert os.path.getsize(run_file) > 0
