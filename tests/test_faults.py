@@ -84,3 +84,134 @@ def test_a_real_full_file_system_is_reported_not_completed(tmp_path):
         assert info(mnt / "r.h5")["status"] == "failed"
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+# --------------------------------------------------------------------------- damaged files
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A completed run file (several checkpoints) and its uninterrupted twin."""
+    d = tmp_path_factory.mktemp("damaged")
+    run(config(), d / "ref.h5", progress=False)
+    return d
+
+
+def _copy(finished, tmp_path, name="c.h5"):
+    p = tmp_path / name
+    shutil.copyfile(finished / "ref.h5", p)
+    return p
+
+
+def _edit(path, edit):
+    import h5py
+    with h5py.File(path, "r+") as f:
+        edit(f)
+
+
+def _active(f):
+    return f[f"checkpoint/slot{int(f['checkpoint/active'][()])}"]
+
+
+@pytest.mark.parametrize("damage", ["nan_in_state", "step_counter", "rng_state"])
+def test_a_damaged_checkpoint_falls_back_to_the_previous_one(finished, tmp_path, damage):
+    """A NaN in the state, a changed step counter or RNG state in the latest checkpoint:
+    info names the damage and reads the previous checkpoint; resume continues from it and
+    ends bit-identical to the uninterrupted run."""
+    import numpy as np
+
+    p = _copy(finished, tmp_path)
+
+    def edit(f):
+        sg = _active(f)
+        if damage == "nan_in_state":
+            X = sg["X"][()]
+            X[3, 1, 0] = np.nan
+            sg["X"][...] = X
+        elif damage == "step_counter":
+            sg["step"][...] = int(sg["step"][()]) - 7
+        else:
+            r = sg["rng"][()]
+            r[0, 0] ^= 1
+            sg["rng"][...] = r
+
+    _edit(p, edit)
+    d = info(p)
+    assert "is damaged (its data do not match its integrity record)" in d["damaged"]
+    assert d["model_time_s"] < info(finished / "ref.h5")["model_time_s"]
+    with pytest.warns(UserWarning, match="using the previous checkpoint"):
+        done = resume(p, progress=False)
+    assert done.status == "completed" and not info(p)["damaged"]
+    assert_same_run(finished / "ref.h5", p)
+
+
+def test_both_checkpoints_damaged_is_refused(finished, tmp_path):
+    p = _copy(finished, tmp_path)
+
+    def edit(f):
+        for k in (0, 1):
+            sg = f[f"checkpoint/slot{k}"]
+            sg["n_sum"][...] = int(sg["n_sum"][()]) + 1
+    _edit(p, edit)
+    for call in (info, resume):
+        with pytest.raises(ValueError, match="both checkpoints are damaged"):
+            call(p)
+
+
+@pytest.mark.parametrize("damage, fragment", [
+    (lambda f: f["checkpoint/active"].__setitem__(..., 5), "checkpoint/active = 5: must be 0 or 1"),
+    (lambda f: f.__delitem__("static/x"), "damaged run file"),
+    (lambda f: f.__delitem__(_active(f).name), "damaged run file"),
+    (lambda f: f.__delitem__("config"), "damaged run file"),
+    (lambda f: f.__delitem__("series"), "damaged run file"),
+])
+def test_a_damaged_run_file_gets_a_clear_error(finished, tmp_path, damage, fragment):
+    """info and resume of a file with a part deleted, or an impossible slot index."""
+    p = _copy(finished, tmp_path)
+    _edit(p, damage)
+    for argv in (["info", str(p)], ["resume", str(p), "--quiet"]):
+        r = subprocess.run([sys.executable, "-m", "timesim.cli", *argv], capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 2 and fragment in r.stderr, (argv, r.stderr)
+        assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("size", [0, 1000, 20_000, 100_000, -1000])
+def test_a_truncated_or_foreign_file_is_refused_quickly(finished, tmp_path, size):
+    """Truncated at several sizes (-1000: 1000 bytes short), or empty: info and resume end
+    within seconds with a message naming the file (an SWMR open of such a file hangs)."""
+    import os
+
+    p = _copy(finished, tmp_path)
+    full = os.path.getsize(p)
+    os.truncate(p, size if size >= 0 else full + size)
+    for argv in (["info", str(p)], ["resume", str(p), "--quiet"]):
+        r = subprocess.run([sys.executable, "-m", "timesim.cli", *argv], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2, (argv, r.stderr)
+        want = "empty file (0 bytes)" if size == 0 else "truncated ("
+        assert str(p) in r.stderr and want in r.stderr, r.stderr
+
+
+def test_the_previous_checkpoint_deleted_info_reads_resume_refuses(finished, tmp_path):
+    """Only the older slot gone: the latest checkpoint is intact and readable; a resume
+    (which would write that slot next) is refused by name."""
+    p = _copy(finished, tmp_path)
+
+    def edit(f):
+        del f[f"checkpoint/slot{1 - int(f['checkpoint/active'][()])}"]
+    _edit(p, edit)
+    assert info(p)["status"] == "completed"
+    with pytest.raises(ValueError, match=r"damaged run file \(no checkpoint/slot"):
+        resume(p, until=0.4, progress=False)
+
+
+def test_a_foreign_file_as_run_or_profile_is_refused_by_name(tmp_path):
+    from timesim.model import design
+
+    p = tmp_path / "notes.h5"
+    p.write_text("not hdf5")
+    with pytest.raises(ValueError, match="notes.h5: not an HDF5 file"):
+        info(p)
+    with pytest.raises(ValueError, match=r"ActivitySpec.path = .*notes.h5.*not an HDF5 file"):
+        design(load_config(text=f'[model]\nN = 20\n[activity]\ntype = "profile"\n'
+                                f'path = "{p}"\n'))

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.slow
 @pytest.mark.parametrize("activity", ['type = "none"', 'type = "cancel"\nf = 0.99'])
 def test_mean_square_on_the_O_N_route_matches_lyapunov(activity, monkeypatch):
     """N = 400 (1598 states): poles from Newton + fast path, not dense eig."""
-    import timesim.solvers.freqdomain as fd
+    import timesim.solvers.poles as fd
     m = make_model(N=400, kernel="zero_derivative", activity=activity)
     monkeypatch.setattr(fd, "DENSE_POLES_MAX_STATES", 0)
     poles, complete = resonance_poles(m)

@@ -181,7 +181,7 @@ def test_resume_refuses_missing_files_and_live_writers(tmp_path):
 def test_read_run_retries_a_read_caught_mid_commit(monkeypatch):
     """A reader can catch a live writer mid-commit (an object briefly unreadable: h5py
     raises KeyError; seen in the SIGKILL test's polling). read_run retries such reads,
-    and after READ_RETRIES failures raises the error itself."""
+    and after READ_RETRIES failures calls the file damaged, naming it and the part."""
     import timesim.files.runfile as rf
 
     calls = []
@@ -202,6 +202,6 @@ def test_read_run_retries_a_read_caught_mid_commit(monkeypatch):
 
     calls.clear()
     monkeypatch.setattr(rf, "_read_run_once", broken)
-    with pytest.raises(KeyError, match="gone"):
+    with pytest.raises(ValueError, match=r"f\.h5: damaged run file \(gone\)"):
         rf.read_run("f.h5")
     assert len(calls) == rf.READ_RETRIES

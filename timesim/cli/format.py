@@ -207,6 +207,8 @@ def info(d: dict) -> str:
         lines.append(("speed", f"{d['model_s_per_wall_s']:.3g} model-s per wall-s"))
     if d["message"]:
         lines.append(("message", d["message"]))
+    if d.get("damaged"):
+        lines.append(("checkpoint", d["damaged"]))
     human = _plain(lines)
     x = d["x_m"]
     idx = np.unique(np.round(np.linspace(0, x.size - 1, min(x.size, 12))).astype(int))

@@ -31,6 +31,8 @@ from typing import Mapping
 
 import numpy as np
 
+from timesim.files.integrity import check_hdf5
+
 CHUNK_MIN_SIZE = 4096   # elements; smaller arrays are stored contiguously
 GZIP_LEVEL = 4
 
@@ -178,6 +180,7 @@ def read_result(path) -> Result:
     """Read every root dataset of a file from :func:`write_result` into memory."""
     import h5py
 
+    check_hdf5(path, "result file")
     data, units = {}, {}
     with h5py.File(path, "r") as f:
         attrs = {k: _decode(v) for k, v in f.attrs.items()}

@@ -43,6 +43,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import errno
+import hashlib
 import os
 import shutil
 import socket
@@ -51,6 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
+from timesim.files.integrity import check_hdf5
+
 SCHEMA = 1
 STATUS_LEN = 16
 MESSAGE_LEN = 4096
@@ -58,6 +61,11 @@ GZIP_LEVEL = 1          # the fastest level; shuffle first (cost: benchmarks/run
 CHUNK_BYTES = 1 << 20   # target size of one series chunk
 FLUSH_BYTES = 64 << 20  # write buffered rows once they exceed this, even between checkpoints
 STATUSES = ("running", "completed", "interrupted", "unstable", "failed")
+# slot datasets the integrity record leaves out: the ones a failure rewrites in place
+# (status, message), the writer's identity and wall time (so that two runs of one config
+# have one record)
+UNDIGESTED = ("status", "message", "written_utc", "pid", "host", "wall_s", "digest")
+REQUIRED_STATIC = ("x", "C0", "threshold")   # static datasets every run file has
 SPACE_MARGIN = 8 << 20  # bytes left free beyond a write's estimate (metadata, chunk rounding)
 _FILTERS = {"gzip": dict(compression="gzip", compression_opts=GZIP_LEVEL, shuffle=True),
             "lzf": dict(compression="lzf", shuffle=True),
@@ -141,11 +149,10 @@ class RunWriter:
         self.names = [_text(n) for n in f["series"].attrs["names"]]
         self._buf = {n: [] for n in self.names}
         self._buf_bytes = 0
-        active = int(f["checkpoint/active"][()])
-        slot = f[f"checkpoint/slot{active}"] if active >= 0 else None
-        self.rows = dict(zip(self.names, slot["rows"][...].tolist())) if slot is not None \
+        ck = read_checkpoint(f)    # the latest intact slot (a damaged one is overwritten next)
+        self.rows = dict(zip(self.names, ck["rows"].tolist())) if ck \
             else {n: 0 for n in self.names}
-        self.active = active
+        self.active = ck.get("slot", -1)
 
     # ------------------------------------------------------------------ create
     @classmethod
@@ -201,6 +208,8 @@ class RunWriter:
             full["written_utc"] = ((), "S32", "", "time this checkpoint was written")
             full["pid"] = ((), np.int64, "", "process that wrote this checkpoint")
             full["host"] = ((), "S256", "", "host of that process")
+            full["digest"] = ((), "S64", "", "integrity record: SHA-256 (hex) of the slot's "
+                              "other datasets in name order, but " + ", ".join(UNDIGESTED[:-1]))
             for k in (0, 1):
                 sg = ck.create_group(f"slot{k}")
                 for name, (shape, dtype, units, desc) in full.items():
@@ -248,6 +257,9 @@ class RunWriter:
             if _text(f.attrs.get("kind", "")) != "run":
                 raise ValueError(f"{path}: not a timesim run file (kind "
                                  f"{_text(f.attrs.get('kind', '?'))!r})")
+            for k in (0, 1):
+                if f"checkpoint/slot{k}" not in f:
+                    raise ValueError(f"{path}: damaged run file (no checkpoint/slot{k})")
             w = cls(f, path)
             if w.active < 0:
                 raise ValueError(f"{path}: holds no checkpoint to resume from")
@@ -301,6 +313,7 @@ class RunWriter:
             _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), 32)
         sg["pid"][...] = os.getpid()
         sg["host"][...] = _fixed(socket.gethostname(), 256)
+        sg["digest"][...] = _fixed(slot_digest(sg), 64)
         self.f.flush()
         self.f["checkpoint/active"][...] = k
         self.f.flush()
@@ -370,6 +383,7 @@ def _open_read(path):
     """Read-only, without taking HDF5's file lock, so that a reader never makes a
     writer's open fail; SWMR read while a writer has the file open (or died)."""
     h5py = _h5()
+    check_hdf5(path, "run file")
     errors = []
     # SWMR read first: a plain reader that opens the file in the moment before a
     # (resuming) writer opens it in SWMR-write mode can see half-written metadata
@@ -415,19 +429,59 @@ def open_run(path):
         f.close()
 
 
+def slot_digest(sg) -> str:
+    """SHA-256 (hex) over the name and bytes of every dataset of slot group ``sg`` but
+    the ``UNDIGESTED`` ones, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(sg):
+        if name not in UNDIGESTED:
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(sg[name][()]).tobytes())
+    return h.hexdigest()
+
+
+def slot_damage(sg) -> str:
+    """Why slot group ``sg`` cannot be trusted, or "" if it is intact (a slot of a file
+    written before integrity records existed has none and counts as intact)."""
+    if "digest" not in sg:
+        return ""
+    recorded = _text(sg["digest"][()])
+    if not recorded:
+        return "never written"
+    if recorded != slot_digest(sg):
+        return "its data do not match its integrity record"
+    return ""
+
+
 def read_checkpoint(f) -> dict:
-    """The active slot as a dict (arrays; status/message/host as str); {} if none."""
+    """The active slot as a dict (arrays; status/message/host as str), or the other slot
+    (the previous checkpoint) when the active one is damaged, with ``damaged`` saying
+    so; {} if none was written. ValueError naming the file if both are damaged."""
     active = int(f["checkpoint/active"][()])
     if active < 0:
         return {}
-    sg = f[f"checkpoint/slot{active}"]
-    out = {}
-    for name in sg:
-        ds = sg[name]      # KeyError, not None, if a writer's commit hides it for a moment
-        v = ds[()]
-        out[name] = _text(v) if ds.dtype.kind == "S" else v
-    out["slot"] = active
-    return out
+    if active not in (0, 1):
+        raise ValueError(f"{f.filename}: checkpoint/active = {active}: must be 0 or 1 "
+                         "(damaged run file)")
+    why = {}
+    for k in (active, 1 - active):
+        sg = f[f"checkpoint/slot{k}"]   # KeyError if a writer's commit hides it a moment
+        why[k] = slot_damage(sg)
+        if why[k]:
+            continue
+        out = {}
+        for name in sg:
+            ds = sg[name]
+            v = ds[()]
+            out[name] = _text(v) if ds.dtype.kind == "S" else v
+        out["slot"] = k
+        if k != active:
+            out["damaged"] = (f"checkpoint slot{active} is damaged ({why[active]}); "
+                              f"using the previous checkpoint (slot{k})")
+        return out
+    raise ValueError(f"{f.filename}: both checkpoints are damaged (slot{active}: "
+                     f"{why[active]}; slot{1 - active}: {why[1 - active]}); the run cannot "
+                     "be resumed or trusted")
 
 
 READ_RETRIES = 5    # reads of a file a writer is committing to, before giving up
@@ -448,8 +502,12 @@ def _retry_read(read):
 def read_run(path) -> dict:
     """Everything in a run file: ``attrs``, ``config``, ``static``, ``series`` (valid rows
     only), ``checkpoint`` (the active slot), ``units`` (name -> units). Safe while a
-    writer is running (:func:`_retry_read`)."""
-    return _retry_read(lambda: _read_run_once(path))
+    writer is running (:func:`_retry_read`). ValueError naming the file when a part of
+    it is missing (a damaged file)."""
+    try:
+        return _retry_read(lambda: _read_run_once(path))
+    except KeyError as e:
+        raise ValueError(f"{path}: damaged run file ({e.args[0] if e.args else e})") from None
 
 
 def _read_run_once(path) -> dict:
@@ -462,6 +520,9 @@ def _read_run_once(path) -> dict:
         for name, ds in f["static"].items():
             static[name] = ds[()]
             units[name] = _text(ds.attrs.get("units", ""))
+        missing = [n for n in REQUIRED_STATIC if n not in static]
+        if missing:
+            raise ValueError(f"{path}: damaged run file (no static/{missing[0]})")
         series = {}
         for name in names:
             ds = f["series"][name]

@@ -12,6 +12,7 @@ from typing import ClassVar
 import numpy as np
 
 from timesim.config.specs import ActivitySpec, Config, KernelSpec, ModelParams
+from timesim.files.integrity import check_hdf5
 from timesim.model.activity import cancelling_activity, resonance_frequency
 from timesim.model.grid import Grid, bm_positions, frozen
 from timesim.model.kernels import KernelTerms, impedance_at, impedance_grid, kernel_terms
@@ -199,8 +200,12 @@ def load_profile(path: str) -> np.ndarray:
     """C(x) from the dataset ``C`` of an HDF5 file (the last row of a recorded C(x, t))."""
     import h5py
 
-    with h5py.File(path, "r") as f:
-        if "C" not in f:
+    try:
+        check_hdf5(path, "profile file")
+    except ValueError as e:
+        raise ValueError(f"ActivitySpec.path = {path!r}: {e}") from None
+    with h5py.File(path, "r", locking=False) as f:
+        if not isinstance(f.get("C"), h5py.Dataset):
             raise ValueError(f"ActivitySpec.path = {path!r}: file has no dataset 'C'")
         C = np.asarray(f["C"][...], float)
     if C.ndim == 2:

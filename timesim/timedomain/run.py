@@ -146,6 +146,9 @@ def resume(path, until: float | None = None, *, progress=True) -> RunResult:
     ck = data["checkpoint"]
     if not ck:
         raise ValueError(f"{path}: holds no checkpoint to resume from")
+    if ck.get("damaged"):
+        import warnings
+        warnings.warn(f"{path}: {ck['damaged']}", stacklevel=2)
     writer = runfile.RunWriter.reopen(path)
     loop = RunLoop(r, writer)
     try:
@@ -192,6 +195,7 @@ def info(path) -> dict:
     out = {
         "status": status,
         "message": ck.get("message", ""),
+        "damaged": ck.get("damaged", ""),
         "model_time_s": int(ck["step"]) * dt,
         "end_time_s": int(ck["end_step"]) * dt,
         "step": int(ck["step"]),
