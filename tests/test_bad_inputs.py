@@ -18,7 +18,10 @@ from timesim.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = str(ROOT / "runs" / "quickstart.toml")
+WHITE = str(ROOT / "runs" / "run_white.toml")
 SMALL = ["--set", "model.N=30"]
+SHORT = ["--set", "model.N=30", "--set", "simulation.ensemble=1", "--set",
+         "simulation.burn_in=0.0", "--set", "simulation.duration=0.01", "--quiet"]
 
 CASES = [
     # an existing --out is never replaced without --force (checked before any work)
@@ -29,8 +32,15 @@ CASES = [
     # tone arguments: finite, in range
     (["tone", QUICK, *SMALL, "--freq", "1000", "--level", "nan"], 2, "--level nan: must be in"),
     (["tone", QUICK, *SMALL, "--freq", "1000", "--level", "1e6"], 2,
-     "--level 1000000.0: must be in [-100, 194] dB SPL"),
+     "--level 1000000.0: must be in [-100, 200] dB SPL"),
     (["tone", QUICK, *SMALL, "--freq", "0"], 2, "freq_hz = 0.0: must be > 0"),
+    # a time-domain schedule that the steps cannot keep is refused before any work
+    (["run", WHITE, *SHORT, "--set", "simulation.duration=0.010005", "--out", "{new}"], 2,
+     "SimulationSpec.duration = 0.010005 s: not a whole number of steps of dt = 1e-05 s"),
+    (["run", WHITE, *SHORT, "--set", "output.batch=0.5", "--out", "{new}"], 2,
+     "OutputSpec.batch = 0.5 s: longer than the run after its burn-in (0.01 s)"),
+    (["run", WHITE, *SHORT, "--set", 'input.type="tone"', "--set", "input.freq_hz=60000",
+      "--out", "{new}"], 2, "InputSpec.freq_hz = 60000 Hz: at or above the Nyquist frequency"),
     (["tone", QUICK, *SMALL, "--freq", "inf"], 2, "freq_hz = inf: must be > 0"),
 ]
 
@@ -41,7 +51,7 @@ def files(tmp_path):
     out.write_bytes(b"a file that must survive")
     d = tmp_path / "folder"
     d.mkdir()
-    return {"out": str(out), "dir": str(d)}
+    return {"out": str(out), "dir": str(d), "new": str(tmp_path / "new.h5")}
 
 
 @pytest.mark.parametrize("argv, status, fragment", CASES, ids=[" ".join(c[0][:1] + c[0][3:])
@@ -52,6 +62,21 @@ def test_bad_input_is_refused_by_name(capsys, files, argv, status, fragment):
     err = capsys.readouterr().err
     assert err.startswith("timesim: error: ") and fragment in err, err
     assert Path(files["out"]).read_bytes() == b"a file that must survive"
+
+
+@pytest.mark.parametrize("setting, fragment", [
+    ("output.record_every=0.0000155", "OutputSpec.record_every = 1.55e-05 s is not a whole "
+     "number of steps of dt = 1e-05 s: using 2 steps = 2e-05 s"),
+    ("checkpoint.every=0.001", "CheckpointSpec.every = 0.001 s is 100 step(s): writing "
+     "checkpoints (the full state each time) will dominate the run time"),
+])
+def test_a_schedule_rounded_or_costly_is_warned_once(tmp_path, setting, fragment):
+    """Warned once, as one line on stderr (``timesim: warning: ...``); the run goes on."""
+    argv = ["run", WHITE, *SHORT, "--set", setting, "--out", str(tmp_path / "w.h5")]
+    p = subprocess.run([sys.executable, "-m", "timesim.cli", *argv], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.count("timesim: warning: ") == 1 and fragment in p.stderr, p.stderr
 
 
 def test_force_replaces_a_result_file(capsys, files):
@@ -66,10 +91,10 @@ def test_a_tone_above_every_place_has_no_place(capsys):
 
 
 def test_a_closed_pipe_ends_quietly():
-    """``timesim ... --json | head -c 10``: no traceback, the SIGPIPE status."""
+    """``timesim ... --json | head``: the reader is gone before the output comes; no
+    traceback, the SIGPIPE status."""
     p = subprocess.Popen([sys.executable, "-m", "timesim.cli", "modes", QUICK, *SMALL,
                           "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    p.stdout.read(10)
     p.stdout.close()
     err = p.stderr.read().decode()
     assert p.wait(timeout=120) == 128 + signal.SIGPIPE

@@ -16,6 +16,7 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 import timesim.cli.format as fmt
@@ -308,8 +309,14 @@ def _add_sweep(sub):
     p.set_defaults(func=cmd_sweep)
 
 
+def _warning(message, category, filename, lineno, file=None, line=None) -> str:
+    """A warning as one line on stderr, without its source location."""
+    return f"timesim: warning: {message}\n"
+
+
 def main(argv=None) -> int:
     """Run one command line; print its table or JSON; return the exit status."""
+    warnings.formatwarning = _warning
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "vectors", False) and args.fast:

@@ -11,9 +11,8 @@ from timesim.model import design
 from timesim.solvers.eigen import predicted_peak_x
 from timesim.solvers.freqdomain import tone_response
 
-# dB SPL re 20 uPa RMS; 194 dB: a peak pressure of one atmosphere, the largest
-# undistorted sound wave in air
-LEVEL_RANGE_DB = (-100.0, 194.0)
+# dB SPL re 20 uPa RMS: the range InputSpec.level_db_spl allows in the time domain
+LEVEL_RANGE_DB = (-100.0, 200.0)
 
 
 def compute_tone(cfg, *, freq: float, level: float = 0.0) -> Outcome:

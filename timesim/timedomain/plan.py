@@ -2,6 +2,8 @@
 adaptation, schedule in steps, blow-up threshold and the run file's layout."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from timesim.constants import TWO_PI
@@ -9,14 +11,26 @@ from timesim.constants import TWO_PI
 from timesim.config.specs import Config
 
 CHUNK_STEPS = 2048          # steps per kernel call at most
+STEP_RTOL = 1e-6            # a time is a whole number of steps within this (relative)
+MIN_CHECKPOINT_STEPS = 200  # fewer steps between checkpoints: writing dominates (warned)
 TRACE_NONE = "none"
 
 
-def _steps(value_s: float, dt: float, what: str, minimum: int = 1) -> int:
-    n = int(round(value_s / dt))
+def _steps(value_s: float, dt: float, what: str, minimum: int = 1,
+           whole: bool = False) -> int:
+    """``value_s`` in whole steps of ``dt``: refused if shorter than ``minimum`` steps,
+    or (``whole``) if not a whole number of steps; otherwise rounded with a warning."""
+    ratio = value_s / dt
+    n = int(round(ratio))
     if n < minimum:
         raise ValueError(f"{what} = {value_s:g} s: shorter than {minimum} step(s) of "
                          f"dt = {dt:g} s")
+    if abs(ratio - n) > STEP_RTOL * max(1.0, abs(ratio)):
+        if whole:
+            raise ValueError(f"{what} = {value_s:g} s: not a whole number of steps of "
+                             f"dt = {dt:g} s ({ratio:.8g}); choose a multiple of dt")
+        warnings.warn(f"{what} = {value_s:g} s is not a whole number of steps of "
+                      f"dt = {dt:g} s: using {n} steps = {n * dt:.8g} s", stacklevel=3)
     return n
 
 
@@ -62,6 +76,7 @@ class RunPlan:
 
         self.cfg = config = stored_config(config, stored or {})
         sim, outp = config.simulation, config.output
+        self._schedule(config, attrs or {})       # refuse a bad schedule before any work
         self.model = model = design(config)
         self.dt = dt = sim.dt
         self.M = sim.ensemble
@@ -82,21 +97,7 @@ class RunPlan:
         if ad.enabled:
             self.adapt = design_adaptation(model, ad, h0=stored.get("h0"),
                                            C_100=stored.get("C_100"), passive=self.passive)
-        # schedule (stored in the file: a resumed run keeps it even with another --until)
-        a = attrs or {}
-        self.n_end = int(a.get("end_step", _steps(sim.duration, dt, "SimulationSpec.duration")))
-        self.n_burn = int(a.get("burn_in_steps", _steps(sim.burn_in, dt, "burn_in", 0)))
-        if "batch_steps" in a:
-            self.n_batch = int(a["batch_steps"])
-        elif outp.batch > 0:
-            self.n_batch = _steps(outp.batch, dt, "OutputSpec.batch")
-        else:
-            self.n_batch = max(1, (self.n_end - self.n_burn) // 32)
-        self.n_rec = int(a.get("record_steps",
-                               _steps(outp.record_every, dt, "OutputSpec.record_every")))
-        self.n_ckpt = int(a.get("checkpoint_steps",
-                                _steps(config.checkpoint.every, dt, "CheckpointSpec.every")))
-        self.chunk = int(a.get("chunk_steps", CHUNK_STEPS))
+        self.chunk = int((attrs or {}).get("chunk_steps", CHUNK_STEPS))
         self.n_freeze = self.adapt.freeze_step(dt) if self.adapt is not None else None
         self.trace_idx = self._trace_index(outp.traces)
         self.threshold = float(stored["threshold"]) if "threshold" in stored \
@@ -139,6 +140,40 @@ class RunPlan:
             raise ValueError("cannot set an automatic blow-up threshold for a silent input; "
                              "set [simulation] max_height (m)")
         return sim.blowup_factor * ref
+
+    def _schedule(self, config: Config, a: dict) -> None:
+        """Steps of the run's end, burn-in, batches, records and checkpoints, checked. A
+        run file stores them (attributes ``a``), so a resumed run keeps them even with
+        another --until, and its config is not checked again."""
+        sim, outp, dt = config.simulation, config.output, config.simulation.dt
+
+        def steps(key, value_s, what, minimum=1, whole=False):
+            return int(a[key]) if key in a else _steps(value_s, dt, what, minimum, whole)
+
+        self.n_end = steps("end_step", sim.duration, "SimulationSpec.duration", whole=True)
+        self.n_burn = steps("burn_in_steps", sim.burn_in, "SimulationSpec.burn_in", 0)
+        if "batch_steps" in a:
+            self.n_batch = int(a["batch_steps"])
+        elif outp.batch > 0:
+            self.n_batch = _steps(outp.batch, dt, "OutputSpec.batch")
+        else:
+            self.n_batch = max(1, (self.n_end - self.n_burn) // 32)
+        self.n_rec = steps("record_steps", outp.record_every, "OutputSpec.record_every")
+        self.n_ckpt = steps("checkpoint_steps", config.checkpoint.every, "CheckpointSpec.every")
+        if a:
+            return
+        if outp.batch > 0 and self.n_batch > self.n_end - self.n_burn:
+            raise ValueError(f"OutputSpec.batch = {outp.batch:g} s: longer than the run after "
+                             f"its burn-in ({(self.n_end - self.n_burn) * dt:g} s); no batch "
+                             "would complete")
+        if self.n_ckpt < MIN_CHECKPOINT_STEPS:
+            warnings.warn(f"CheckpointSpec.every = {config.checkpoint.every:g} s is "
+                          f"{self.n_ckpt} step(s): writing checkpoints (the full state "
+                          "each time) will dominate the run time", stacklevel=3)
+        inp = config.input
+        if inp.type == "tone" and inp.freq_hz >= 0.5 / dt:
+            raise ValueError(f"InputSpec.freq_hz = {inp.freq_hz:g} Hz: at or above the "
+                             f"Nyquist frequency 1/(2 dt) = {0.5 / dt:g} Hz of dt = {dt:g} s")
 
     # ------------------------------------------------------------------ file layout
     def series_layout(self) -> dict:
