@@ -91,7 +91,7 @@ def midpoint_step_eliminated(model, C, X, u, dt):
     N = F.shape[0]
     h = dt / 2
     rows = [np.arange(E[n], E[n + 1] if n + 1 < N else D.shape[0]) for n in range(N)]
-    G, ell, gam, inj = [], np.zeros(N), np.zeros(N), np.zeros(N)
+    G, gam, inj = [], np.zeros(N), np.zeros(N)
     sig_inv = B[E, np.arange(N)]
     rhs = np.zeros(N)
     for n, r in enumerate(rows):

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from timesim.commands.spectrum import criterion_text
+from timesim.commands.outcome import criterion_text
 from timesim.files.jsonable import jsonable
 
 

@@ -22,7 +22,6 @@ from pathlib import Path
 import timesim.cli.format as fmt
 from timesim.commands.outcome import CommandError
 
-SPEC_FORMS = "a:b:n[:log|lin] (n >= 2 values from a to b) or a comma list v1,v2,..."
 SWEEP_PASSTHROUGH = ("fast", "vectors", "tol", "freq", "level")
 RESULT_COMMANDS = ("modes", "spectrum", "tune", "tone")   # they write a result file (--out)
 
@@ -278,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_sweep(sub):
-    from timesim.commands.registry import COMMANDS
+    from timesim.commands.registry import OPTIONS as COMMANDS
+    from timesim.commands.sweep import SPEC_FORMS
 
     p = sub.add_parser("sweep", help="run a command over a parameter grid "
                        "(dask.distributed)")

@@ -32,3 +32,11 @@ def model_datasets(model) -> dict:
         "w_res": (model.w_res, "rad/s", "resonance with activity, Re Z(x, w_res) = 0"),
         "C": (model.C, "1", "hair-cell strength C(x)"),
     }
+
+
+def criterion_text(n_unstable_points: int, n_points: int) -> str:
+    """The analytic stability criterion's verdict as a sentence."""
+    if n_unstable_points:
+        return (f"the analytic criterion predicts unstable extended modes (Im Z < 0 below "
+                f"resonance at {n_unstable_points} of {n_points} points)")
+    return "the analytic criterion predicts stable extended modes"

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from timesim.commands.outcome import CommandError, Outcome, model_datasets
+from timesim.commands.outcome import CommandError, Outcome, criterion_text, model_datasets
 from timesim.constants import TWO_PI
 from timesim.model import design
 from timesim.model.noise import noise_spectrum
@@ -11,14 +11,6 @@ from timesim.solvers.eigen import stability_fast
 from timesim.solvers.freqdomain import mean_square_height, stability_criterion
 from timesim.solvers.poles import merge_oscillating, resonance_poles
 from timesim.solvers.statespace import jacobian
-
-
-def criterion_text(n_unstable_points: int, n_points: int) -> str:
-    """The analytic criterion's verdict as a sentence."""
-    if n_unstable_points:
-        return (f"the analytic criterion predicts unstable extended modes (Im Z < 0 below "
-                f"resonance at {n_unstable_points} of {n_points} points)")
-    return "the analytic criterion predicts stable extended modes"
 
 
 def _unstable(lam, crit_text: str) -> CommandError:

@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from timesim.commands.outcome import CommandError
-from timesim.commands.registry import COMMANDS
+from timesim.commands.registry import OPTIONS, command_function
 from timesim.config.loader import load_config, parse_value, toml_value
 from timesim.files.jsonable import jsonable
 from timesim.files.sweepfile import SweepFile, read_sweep
@@ -173,10 +173,10 @@ class PointResult:
 
 
 def command_point(command: str, options: dict, config_text: str) -> PointResult:
-    """Run ``command`` (a key of :data:`timesim.commands.registry.COMMANDS`) on one config. The
+    """Run ``command`` (a key of :data:`timesim.commands.registry.OPTIONS`) on one config. The
     failures the CLI reports as exit statuses (CommandError, ValueError, OSError: 2;
     RuntimeError: 1) become the point's result; anything else propagates."""
-    func, _ = COMMANDS[command]
+    func = command_function(command)
     t0 = time.perf_counter()
     where = dict(host=socket.gethostname(), pid=os.getpid())
     try:
@@ -192,9 +192,9 @@ def command_point(command: str, options: dict, config_text: str) -> PointResult:
 
 def check_options(command: str, options: dict) -> dict:
     """The command's options with defaults filled in; unknown ones refused by name."""
-    if command not in COMMANDS:
-        raise ValueError(f"sweep: command {command!r}; allowed: {', '.join(COMMANDS)}")
-    allowed = COMMANDS[command][1]
+    if command not in OPTIONS:
+        raise ValueError(f"sweep: command {command!r}; allowed: {', '.join(OPTIONS)}")
+    allowed = OPTIONS[command]
     for k in options:
         if k not in allowed:
             raise ValueError(f"sweep {command}: --{k} is not an option of {command} "
