@@ -128,3 +128,14 @@ def test_a_live_run_file_is_never_replaced(tmp_path):
     from timesim.timedomain.run import info
     assert info(run_file)["status"] == "interrupted"
     assert os.path.getsize(run_file) > 0
+
+
+def test_progress_without_a_terminal_is_plain_lines(tmp_path):
+    """Without a terminal, a sweep's progress is plain lines (no carriage-return bar),
+    its final line printed once."""
+    p = subprocess.run([sys.executable, "-m", "timesim.cli", "sweep", "modes", QUICK, *SMALL,
+                        "--grid", "activity.f=0.5,0.9", "--workers", "0", "--out",
+                        str(tmp_path / "s.h5")], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "\r" not in p.stderr
+    assert p.stderr.count("sweep modes: 2 / 2 points, wall ") == 1, p.stderr

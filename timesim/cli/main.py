@@ -43,10 +43,10 @@ def _finish(args, cfg, o):
     return o.summary, o.status
 
 
-def _bar(desc, unit, total=None, leave=True):
+def _bar(desc, unit, total=None):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, file=sys.stderr, unit=unit, leave=leave)
+    return tqdm(total=total, desc=desc, file=sys.stderr, unit=unit)
 
 
 # --------------------------------------------------------------------------- commands
@@ -152,15 +152,15 @@ def cmd_experiment(args):
     """``timesim experiment``: (summary, human table, exit status)."""
     from timesim.experiments import load_experiment, run_experiment
 
+    from timesim.timedomain.progress import CountProgress
+
     exp = load_experiment(args.config, quick=args.quick, overrides=args.set or ())
     out = args.out or exp.default_out()
-    bar = None if args.json else _bar(exp.name, "step", leave=False)
+    bar = None if args.json else CountProgress(exp.name, "steps")
 
     def progress(done, total):
         if bar is not None:
-            bar.total = total
-            bar.n = done
-            bar.refresh()
+            bar.set(done, total)
 
     try:
         summary = run_experiment(exp, out, progress=progress)

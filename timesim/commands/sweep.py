@@ -22,7 +22,6 @@ import logging
 import math
 import os
 import socket
-import sys
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -324,14 +323,13 @@ def sweep(command: str, config, axes, out, *, options=None, sets=(), scheduler=N
     run_id = uuid.uuid4().hex[:12]
     bar = None
     if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(points), initial=len(points) - len(todo), unit="point",
-                   desc=f"sweep {command}", file=sys.stderr)
+        from timesim.timedomain.progress import CountProgress
+        bar = CountProgress(f"sweep {command}", "points", len(points), len(points) - len(todo))
     try:
         failed = map_points(command_task, todo, lambda batch: store.commit(batch, run_id),
                             kwargs={"command": command, "options": options},
                             scheduler=scheduler, workers=workers, client=client,
-                            progress=bar.update if bar else None)
+                            progress=bar.add if bar else None)
     finally:
         if bar is not None:
             bar.close()

@@ -62,6 +62,50 @@ class Progress:
             self.bar.close()
 
 
+class CountProgress:
+    """Progress of counted work (points, steps): a tqdm bar on a terminal, else a line
+    every PROGRESS_LINE_S wall seconds on stderr and a final line once at ``close``."""
+
+    def __init__(self, label: str, unit: str, total: int | None = None, initial: int = 0):
+        self.label, self.unit, self.total, self.done = label, unit, total, initial
+        self.t0 = self.last_line = time.perf_counter()
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, desc=label, unit=unit,
+                            file=sys.stderr, leave=False)
+
+    def set(self, done: int, total: int | None = None) -> None:
+        """``done`` of ``total`` (if given) units finished."""
+        self.done = done
+        self.total = self.total if total is None else total
+        now = time.perf_counter()
+        if self.bar is not None:
+            self.bar.total = self.total
+            self.bar.n = done
+            self.bar.refresh()
+        elif now - self.last_line >= PROGRESS_LINE_S:
+            self.last_line = now
+            self._line(now)
+
+    def add(self, n: int) -> None:
+        """``n`` more units finished."""
+        self.set(self.done + n)
+
+    def close(self) -> None:
+        """Close the bar; without a terminal, print the final line."""
+        if self.bar is not None:
+            self.bar.close()
+        else:
+            self._line(time.perf_counter())
+
+    def _line(self, now: float) -> None:
+        of = f" / {self.total}" if self.total is not None else ""
+        print(f"{self.label}: {self.done}{of} {self.unit}, wall {now - self.t0:.0f} s",
+              file=sys.stderr, flush=True)
+
+
 @contextmanager
 def stop_on_signals(flag: list):
     """SIGINT/SIGTERM set flag[0] = signum instead of raising (main thread only)."""
