@@ -147,7 +147,8 @@ class BoxModel(Grid):
 
     def place(self, w) -> np.ndarray:
         """Position (m) whose passive resonance is w (rad/s): w_res_pas(x) = w, i.e.
-        ln(w0 / w) / k (``talmadge`` variant: ln(w0 / (w - w1)) / k); NaN outside."""
+        ln(w0 / w) / k (``talmadge`` variant: ln(w0 / (w - w1)) / k), extrapolated beyond
+        [0, L] (NaN only where the logarithm is undefined)."""
         p = self.params
         w = np.asarray(w, float)
         offset = p.w1 if p.variant == "talmadge" else 0.0

@@ -62,7 +62,8 @@ class Model(Protocol):
         """Diagonal T (X = T Y) that makes T^{-1} J T well scaled."""
 
     def place(self, w) -> np.ndarray:
-        """Position (m) whose local resonance is w (rad/s); NaN outside the cochlea."""
+        """Position (m) whose local resonance is w (rad/s) (outside [0, L]: the box family
+        extrapolates, Neely-Kim gives NaN)."""
 
     def active_mask(self) -> np.ndarray:
         """True where the activity may act (False inside an inactive band)."""

@@ -117,7 +117,7 @@ def _split(model: Model, eigenvalues: np.ndarray):
 
 def predicted_peak_x(model: Model, w) -> np.ndarray:
     """Position (m) whose local resonance is w (rad/s): for the box model the place
-    where w_res_pas(x) = w; NaN outside the cochlea."""
+    where w_res_pas(x) = w (see ``Model.place`` for w outside the cochlea)."""
     return model.place(w)
 
 
