@@ -31,11 +31,11 @@ def compute_modes(cfg, *, fast: bool = False, vectors: bool = False) -> Outcome:
     if vectors and fast:
         raise ValueError("modes: --vectors needs the dense route; drop --fast")
     model = design(cfg)
-    if model.tm_state is not None:
-        return _element_modes(cfg, model, fast=fast, vectors=vectors)
     if fast and not model.fast_stability:
         raise CommandError(f"modes --fast: not available for family {model.family!r} "
                            "(dense only)")
+    if model.tm_state is not None:
+        return _element_modes(model, vectors=vectors)
     n_states = layout(model).n_states
     if fast:
         s = stability_fast(model)
@@ -92,13 +92,10 @@ def compute_modes(cfg, *, fast: bool = False, vectors: bool = False) -> Outcome:
     return Outcome(summary, 0, "modes", sets, {"method": summary["method"], "stable": s.stable})
 
 
-def _element_modes(cfg, model, *, fast: bool, vectors: bool) -> Outcome:
-    """Modes of a family with a TM state: shapes are always computed (the zero
+def _element_modes(model, *, vectors: bool) -> Outcome:
+    """Modes of a family with a TM state (dense): shapes are always computed (the zero
     crossings and participation ratios of the extended modes need them); ``vectors``
     also writes them."""
-    if fast:
-        raise CommandError(f"modes --fast: not available for family {model.family!r} "
-                           "(dense only)")
     md = element_modes(model, vectors=True)
     lam = md.eigenvalues
     ext, loc = md.extended, md.localized
@@ -107,7 +104,7 @@ def _element_modes(cfg, model, *, fast: bool, vectors: bool) -> Outcome:
     unstable = unstable[np.argsort(-unstable.real)]
     stable = bool(not np.any(lam.real >= 0))
     max_growth = float(md.oscillating.real.max()) if md.oscillating.size else -np.inf
-    p = cfg.model
+    p = model.params
     summary = {
         "command": "modes", "family": model.family, "method": "dense", "params": p.params,
         "gamma": p.gamma, "fluid_coupling": p.fluid_coupling, "stapes_sign": p.stapes_sign,

@@ -47,10 +47,8 @@ def timed_run(config, folder: Path, label: str, progress=None) -> dict:
 
     digest = hashlib.sha1(config.text.encode()).hexdigest()[:12]
     path = folder / f"{label}-{digest}.h5"
-    def cb(t, end, wall):
-        progress(int(1000 * t), int(1000 * end))
-
-    cb = cb if progress is not None else None
+    cb = None if progress is None else \
+        (lambda t, end, wall: progress(int(1000 * t), int(1000 * end)))
     if path.exists():
         status = info(path)["status"]
         if status in ("interrupted", "crashed"):

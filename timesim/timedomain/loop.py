@@ -148,10 +148,15 @@ class RunLoop:
                 "msq": st.msq[None].copy()}
 
     def commit(self, status, message, wall):
-        """Write a checkpoint with ``status`` and ``message`` (the time counts as I/O)."""
+        """Write a checkpoint with ``status`` and ``message`` (the time counts as I/O); on
+        a full disk, mark the last checkpoint failed in place and raise."""
         t = time.perf_counter()
-        self.w.checkpoint(self.values(wall), status, message,
-                          C_mean=self.state.C.mean(axis=1))
+        try:
+            self.w.checkpoint(self.values(wall), status, message,
+                              C_mean=self.state.C.mean(axis=1))
+        except DiskFullError as e:
+            self.w.mark("failed", e.strerror)
+            raise
         self.io_s += time.perf_counter() - t
 
     # ------------------------------------------------------------------ stepping
@@ -239,7 +244,7 @@ class RunLoop:
             if isinstance(e, KeyboardInterrupt):
                 self.commit("interrupted", "KeyboardInterrupt (second signal) at t = "
                             f"{self.state.step * r.dt:.6g} s", wall)
-            elif isinstance(e, DiskFullError):
+            elif isinstance(e, DiskFullError):    # from a row flush (commit marks itself)
                 self.w.mark("failed", e.strerror)
             else:
                 self.commit("failed", f"{type(e).__name__}: {e}", wall)
@@ -247,11 +252,7 @@ class RunLoop:
             raise
         bar.update(self.state.step)
         bar.close()
-        try:
-            self.commit(status, message, time.perf_counter() - t0)
-        except DiskFullError as e:
-            self.w.mark("failed", e.strerror)
-            raise
+        self.commit(status, message, time.perf_counter() - t0)
         wall = time.perf_counter() - t0      # the final commit (buffered rows) included
         return status, message, wall, flag[0]
 
