@@ -62,7 +62,7 @@ def timed_run(cfg, repeat):
     with tempfile.TemporaryDirectory() as d:
         for i in range(repeat):
             t = time.process_time()
-            RunPlan(cfg)
+            RunPlan(cfg).prepare()
             t_design = time.process_time() - t
             t = time.process_time()
             res = run(cfg, os.path.join(d, f"r{i}.h5"), progress=False)

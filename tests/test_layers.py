@@ -2,7 +2,8 @@
 
 Layers, lowest first (a module may import its own layer and the ones below):
 
-    base         timesim (the lazy face), timesim.version, timesim.constants, timesim.jit
+    base         timesim (the lazy face), timesim.version, timesim.constants, timesim.jit,
+                 timesim.resources
     config       TOML -> validated, frozen parameter dataclasses
     files        HDF5 result, run and sweep files; JSON values
     model        grid, families, kernels, activity, noise spectra: one model definition
@@ -27,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "timesim"
 LAYERS = ("base", "config", "files", "model", "solvers", "timedomain", "validation",
           "commands", "experiments", "cli")
-BASE = {"timesim", "timesim.version", "timesim.constants", "timesim.jit"}
+BASE = {"timesim", "timesim.version", "timesim.constants", "timesim.jit", "timesim.resources"}
 
 
 def module_name(path: Path, root: Path = ROOT) -> str:

@@ -211,7 +211,17 @@ def load_profile(path: str) -> np.ndarray:
         C = np.asarray(f["C"][...], float)
     if C.ndim == 2:
         C = C[-1]
+    bad = np.flatnonzero(~np.isfinite(C))
+    if C.ndim != 1 or bad.size:
+        what = (f"C has shape {C.shape}, not one value per BM point" if C.ndim != 1 else
+                f"C holds {bad.size} non-finite value(s), first C[{bad[0]}] = {C[bad[0]]}")
+        raise ValueError(f"ActivitySpec.path = {path!r}: {what}")
     return C
+
+
+# peak bytes per point of design(): tracemalloc peaks at N = 1000 and 4000 differ by
+# 40 kB per point (the resonance scan holds 801 trial frequencies per point), +20 %
+DESIGN_BYTES_PER_POINT = 48_000
 
 
 def design(config: Config) -> BoxModel:

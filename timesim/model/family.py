@@ -15,6 +15,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from timesim.config.specs import Config
+from timesim.resources import require_memory
 
 # [model] family -> module with design(config)
 FAMILIES = {"box": "timesim.model.box", "neely_kim": "timesim.model.neely_kim.element"}
@@ -72,6 +73,20 @@ class Model(Protocol):
         """The same model with another activity per point."""
 
 
+# bytes held at the peak of design() beyond the per-point part (interpreter, tables)
+DESIGN_BYTES_FIXED = 64 * 2 ** 20
+
+
 def design(config: Config) -> Model:
-    """Build the :class:`Model` of ``config.model.family`` for a validated config."""
+    """Build the :class:`Model` of ``config.model.family`` for a validated config
+    (TooLarge, before any work, if its estimated memory exceeds what is available)."""
+    require_memory(f"the model design at N = {config.model.N}", design_memory(config),
+                   "reduce model.N")
     return importlib.import_module(FAMILIES[config.model.family]).design(config)
+
+
+def design_memory(config: Config) -> int:
+    """Estimated peak bytes of :func:`design`: the family module's
+    ``DESIGN_BYTES_PER_POINT`` times N, plus DESIGN_BYTES_FIXED."""
+    family = importlib.import_module(FAMILIES[config.model.family])
+    return DESIGN_BYTES_FIXED + family.DESIGN_BYTES_PER_POINT * config.model.N

@@ -22,6 +22,7 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from timesim.model import Model
+from timesim.resources import require_memory
 from timesim.solvers.statespace import jacobian, layout, pencil, segment_blocks
 
 
@@ -121,9 +122,21 @@ def predicted_peak_x(model: Model, w) -> np.ndarray:
     return model.place(w)
 
 
+def dense_memory(n_states: int, vectors: bool) -> int:
+    """Estimated peak bytes of :func:`dense_eigen`: the dense J built from blocks and
+    LAPACK's copy of it (4 real n x n arrays), plus the real and complex eigenvectors
+    (3 more) with ``vectors``; at N = 400 and 800 tracemalloc measured 17 and 20 B per
+    entry without vectors."""
+    return (4 + (3 if vectors else 0)) * 8 * int(n_states) ** 2
+
+
 def dense_eigen(model: Model, *, vectors: bool = False):
     """(eigenvalues, eigenvectors or None, order, n_extended) of the dense J, with
     ``order`` the oscillating ones (Im > 0) by Im, the first n_extended extended."""
+    n = layout(model).n_states
+    require_memory(f"dense eigen{'vectors' if vectors else 'values'} of {n} states",
+                   dense_memory(n, vectors), "use the sparse fast path (modes --fast) "
+                   "or reduce model.N")
     J = jacobian(model)[0]
     if vectors:
         lam, V = sla.eig(J, check_finite=False)

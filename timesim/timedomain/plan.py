@@ -9,8 +9,12 @@ import numpy as np
 from timesim.constants import TWO_PI
 
 from timesim.config.specs import Config
+from timesim.resources import require_memory, size_text
 
 CHUNK_STEPS = 2048          # steps per kernel call at most
+# member-segment-steps per kernel call at most: ~0.3 s at ~13 ns each, so that a signal
+# (acted on between calls) stops even a huge ensemble within about a second
+CHUNK_WORK = 20_000_000
 STEP_RTOL = 1e-6            # a time is a whole number of steps within this (relative)
 MIN_CHECKPOINT_STEPS = 200  # fewer steps between checkpoints: writing dominates (warned)
 TRACE_NONE = "none"
@@ -69,7 +73,6 @@ class RunPlan:
 
     def __init__(self, config: Config, *, waveform=None, stored: dict | None = None,
                  attrs: dict | None = None):
-        from timesim.timedomain.adaptation import design_adaptation, passive_rms
         from timesim.timedomain.inputs import make_input
         from timesim.model import design
         from timesim.timedomain.stepper import design_stepper
@@ -82,9 +85,23 @@ class RunPlan:
         self.M = sim.ensemble
         self.threads = stepper_threads(sim)
         self.co = design_stepper(model, dt)
-        stored = stored or {}
+        self._stored = stored = stored or {}
         self.plan = make_input(config.input, config.noise, dt, waveform=waveform,
                                table=stored.get("input_table"))
+        self.trace_idx = self._trace_index(outp.traces)
+        self.chunk = max(1, min(CHUNK_STEPS, CHUNK_WORK // (self.co.n_points * self.M)))
+        require_memory(f"the time-domain run (N = {config.model.N}, {self.M} members)",
+                       self.memory_bytes(), "reduce model.N or simulation.ensemble")
+        self.passive = self.adapt = self.threshold = None
+        self.n_freeze = None
+
+    def prepare(self) -> "RunPlan":
+        """The spectral parts (seconds to minutes at large N, so after the size checks):
+        passive RMS height, adaptation, blow-up threshold. Returns self."""
+        from timesim.timedomain.adaptation import design_adaptation, passive_rms
+
+        config, sim, dt, model = self.cfg, self.cfg.simulation, self.dt, self.model
+        stored = self._stored
         ad = config.adaptation
         need_passive = (self.plan.has_noise and sim.max_height == 0) or \
             (ad.enabled and ad.profile is None)
@@ -93,18 +110,16 @@ class RunPlan:
             from timesim.model.noise import noise_spectrum
             self.passive = passive_rms(model, self.plan.spectrum or
                                        noise_spectrum(config.noise))
-        self.adapt = None
         if ad.enabled:
             self.adapt = design_adaptation(model, ad, h0=stored.get("h0"),
                                            C_100=stored.get("C_100"), passive=self.passive)
-        self.chunk = int((attrs or {}).get("chunk_steps", CHUNK_STEPS))
         self.n_freeze = self.adapt.freeze_step(dt) if self.adapt is not None else None
-        self.trace_idx = self._trace_index(outp.traces)
         self.threshold = float(stored["threshold"]) if "threshold" in stored \
             else self._threshold()
         if self.adapt is not None:
             self.ad_on = self.adapt.coeffs(dt)
             self.ad_off = self.adapt.coeffs(dt, frozen=True)
+        return self
 
     # ------------------------------------------------------------------ design helpers
     def _trace_index(self, traces):
@@ -175,6 +190,66 @@ class RunPlan:
             raise ValueError(f"InputSpec.freq_hz = {inp.freq_hz:g} Hz: at or above the "
                              f"Nyquist frequency 1/(2 dt) = {0.5 / dt:g} Hz of dt = {dt:g} s")
 
+    # ------------------------------------------------------------------ budget
+    def memory_bytes(self) -> int:
+        """Estimated peak bytes of the run: the design, the state and statistics twice
+        (a chunk's result is built beside its start), one chunk of input and traces, and
+        the writer's row buffer."""
+        from timesim.files.runfile import FLUSH_BYTES
+        from timesim.model.family import design_memory
+
+        n, s, M = self.co.n_points, self.co.per_point, self.M
+        per_member = 8 * (2 * n * s + 2 * 5 * (n - 1) + 3 * self.plan.n_filter + 3 * self.chunk)
+        if self.trace_idx is not None:
+            per_member += 2 * 8 * self.trace_idx.size * (self.chunk // self.n_rec + 1)
+        return design_memory(self.cfg) + M * per_member + FLUSH_BYTES
+
+    def file_bytes(self, from_step: int = 0) -> int:
+        """Estimated bytes the run file gains from step ``from_step`` to the end,
+        uncompressed (gzip makes the statistics series smaller): the series rows, and
+        for a new file the two checkpoint slots and the static data (known before
+        :meth:`prepare`)."""
+        def nbytes(shape, dtype):
+            return int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+
+        k0, k1 = from_step, self.n_end
+        rows = {"batch_t": (k1 - max(k0, self.n_burn)) // self.n_batch,
+                "batch_mean_square": (k1 - max(k0, self.n_burn)) // self.n_batch}
+        for name in ("trace_t", "trace_h", "adapt_t", "C", "msq"):
+            rows[name] = k1 // self.n_rec - k0 // self.n_rec + (k0 == 0)
+        total = sum(max(rows[name], 0) * nbytes(shape, dtype)
+                    for name, (shape, dtype, _, _) in self.series_layout().items())
+        if k0 == 0:
+            total += 2 * sum(nbytes(shape, dtype) for shape, dtype, _, _
+                             in self.slot_layout().values())
+            n_bm = self.model.x.size      # static data: at most 8 profiles, traces, table
+            total += 8 * 8 * n_bm + (0 if self.trace_idx is None else 16 * self.trace_idx.size)
+            total += 0 if self.plan.table is None else np.asarray(self.plan.table).nbytes
+        return total
+
+    def budget_line(self, out, from_step: int = 0) -> str:
+        """One line: size of the job, its memory and (with a file ``out``) file size;
+        TooLarge if the file would not fit on its file system."""
+        import os
+        from pathlib import Path
+
+        from timesim.resources import TooLarge, available_memory
+
+        line = (f"N = {self.cfg.model.N}, {self.M} member(s), {self.n_end - from_step} steps "
+                f"of {self.dt:g} s; memory ~{size_text(self.memory_bytes())} "
+                f"(of {size_text(available_memory())} available)")
+        if out is not None:
+            need = self.file_bytes(from_step)
+            fs = os.statvfs(Path(out).resolve().parent)
+            free = fs.f_bavail * fs.f_frsize
+            if need > free:
+                raise TooLarge(f"{out}: the run would write ~{size_text(need)} (estimate, "
+                               f"uncompressed), more than the {size_text(free)} free there; "
+                               "record fewer traces (output.traces, output.record_every, "
+                               "output.float32) or free space")
+            line += f"; file +{size_text(need)} (of {size_text(free)} free)"
+        return line
+
     # ------------------------------------------------------------------ file layout
     def series_layout(self) -> dict:
         """Extendable series of the run file: name -> (row shape, dtype, units,
@@ -188,7 +263,7 @@ class RunPlan:
             s["trace_t"] = ((), np.float64, "s", "time of each recorded trace row")
             s["trace_h"] = ((self.trace_idx.size, M), dt, "m",
                             "BM displacement h at static/trace_x, per member")
-        if self.adapt is not None:
+        if self.cfg.adaptation.enabled:
             s["adapt_t"] = ((), np.float64, "s", "time of each recorded C, msq row")
             s["C"] = ((Nm, M), np.float64, "1", "hair-cell strength C(x, t) per member")
             s["msq"] = ((Nm, M), np.float64, "m^2",
@@ -214,7 +289,7 @@ class RunPlan:
              "wall_s": ((), np.float64, "s", "wall time spent stepping, all sessions"),
              "mean_square": ((Nm,), np.float64, "m^2", "ensemble mean <h^2> after burn-in"),
              "mean_square_stderr": ((Nm,), np.float64, "m^2", "batch-means standard error")}
-        if self.adapt is not None:
+        if self.cfg.adaptation.enabled:
             s["msq"] = ((Nm, M), np.float64, "m^2", "running mean square m (EMA of h^2)")
         if self.plan.n_filter:
             s["xf"] = ((self.plan.n_filter, M), np.float64, "Pa s^1/2 (filter units)",

@@ -10,6 +10,13 @@ from contextlib import contextmanager
 PROGRESS_LINE_S = 30.0      # without a terminal: one progress line every this many wall s
 
 
+def announce(mode, label: str, line: str) -> None:
+    """Print ``label: line`` on stderr once, for a progress ``mode`` of True (see
+    :class:`Progress`): the first line of a run, before its slow work."""
+    if mode is True:
+        print(f"{label}: {line}", file=sys.stderr, flush=True)
+
+
 class Progress:
     """tqdm bar on a terminal, else a line every PROGRESS_LINE_S wall seconds on stderr.
 

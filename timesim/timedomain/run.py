@@ -29,6 +29,8 @@ statistics, blow-up); the run file: docs/files.md (Run files).
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +39,7 @@ import numpy as np
 from timesim.files import runfile
 from timesim.timedomain.loop import RunLoop
 from timesim.timedomain.plan import RunPlan
+from timesim.timedomain.progress import announce
 from timesim.timedomain.statistics import batch_lag1, batch_statistics
 from timesim.config.specs import Config
 
@@ -104,6 +107,8 @@ def run(config: Config, out=None, *, progress=True, overwrite: bool = False,
     a :class:`timesim.timedomain.inputs.Waveform` for ``[input] type = "wav"`` instead of its path.
     """
     r = RunPlan(config, waveform=waveform)
+    announce(progress, "timesim run", r.budget_line(out))   # refuses a file too large
+    r.prepare()
     if out is None:
         writer = runfile.MemoryWriter(r.series_layout())
         loop = RunLoop(r, writer)
@@ -140,7 +145,7 @@ def resume(path, until: float | None = None, *, progress=True) -> RunResult:
         warnings.warn(f"{path}: written with other versions ({', '.join(changed)}); the "
                       "continuation is valid but not guaranteed bit-identical to an "
                       "uninterrupted run", stacklevel=2)
-    cfg = load_config(text=data["config"])
+    cfg = load_config(text=data["config"], strict=False)
     stored = {k: v for k, v in data["static"].items()}
     r = RunPlan(cfg, stored=stored, attrs=data["attrs"])
     ck = data["checkpoint"]
@@ -149,19 +154,25 @@ def resume(path, until: float | None = None, *, progress=True) -> RunResult:
     if ck.get("damaged"):
         import warnings
         warnings.warn(f"{path}: {ck['damaged']}", stacklevel=2)
+    r.n_end = int(ck["end_step"])
+    if until is not None:
+        if not math.isfinite(until):
+            raise ValueError(f"--until {until}: must be a finite model time (s)")
+        n = int(round(until / r.dt))
+        if n < int(ck["step"]):
+            raise ValueError(f"--until {until:g} s: the run is already at "
+                             f"t = {int(ck['step']) * r.dt:.6g} s")
+        r.n_end = n
+    if ck["status"] == "unstable" and until is None:
+        raise ValueError(f"{path}: the run stopped as unstable ({ck['message']}); "
+                         "resuming would blow up again")
+    announce(progress, "timesim resume", r.budget_line(path, int(ck["step"])))
+    r.prepare()
     writer = runfile.RunWriter.reopen(path)
     loop = RunLoop(r, writer)
     try:
         loop.restore(ck)
-        if until is not None:
-            n = int(round(until / r.dt))
-            if n < loop.state.step:
-                raise ValueError(f"--until {until:g} s: the run is already at "
-                                 f"t = {loop.state.step * r.dt:.6g} s")
-            loop.n_end = n
-        if ck["status"] == "unstable" and until is None:
-            raise ValueError(f"{path}: the run stopped as unstable ({ck['message']}); "
-                             "resuming would blow up again")
+        loop.n_end = r.n_end
         status, message, wall, _ = loop.loop(progress, "timesim resume")
     finally:
         writer.close()
@@ -256,7 +267,7 @@ def _averaging(data, burn_in: float) -> dict:
     C_rec = np.asarray(se["C"])
     C_avg = C_rec[late].mean(axis=(0, 2)) if late.any() else \
         np.asarray(data["checkpoint"]["C"]).mean(axis=1)
-    cfg = stored_config(load_config(text=data["config"]), st)
+    cfg = stored_config(load_config(text=data["config"], strict=False), st)
     model = design(cfg)
     ad = design_adaptation(model, cfg.adaptation, h0=st["h0"], C_100=st["C_100"])
     try:

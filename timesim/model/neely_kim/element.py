@@ -252,6 +252,11 @@ def resonance(tm, gamma, K, n_grid: int = 4000) -> np.ndarray:
     return 0.5 * (lo + hi)
 
 
+# peak bytes per point of design(): tracemalloc peaks at N = 1000 and 4000 differ by
+# 480 kB per point, +20 %
+DESIGN_BYTES_PER_POINT = 576_000
+
+
 def design(config: Config) -> NeelyKimModel:
     """Build the :class:`NeelyKimModel` for a validated config (``config.model`` a
     :class:`~timesim.config.neely_kim.NeelyKimParams`)."""
