@@ -1,5 +1,5 @@
 import sys
 
-from timesim.cli.main import main
+from timesim.cli import main
 
 sys.exit(main())

@@ -314,8 +314,36 @@ def _warning(message, category, filename, lineno, file=None, line=None) -> str:
     return f"timesim: warning: {message}\n"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside the run loop (which handles it itself)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
 def main(argv=None) -> int:
-    """Run one command line; print its table or JSON; return the exit status."""
+    """Run one command line; print its table or JSON; return the exit status.
+
+    SIGINT (KeyboardInterrupt) and SIGTERM stop the command with one line and status
+    130 or 143; a time-domain run keeps its last checkpoint (``timesim resume``)."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s, h in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, _terminate)):
+        if old[s] is not signal.SIG_IGN:           # an ignored signal stays ignored
+            signal.signal(s, h)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as e:
+        signum = signal.SIGTERM if isinstance(e, Terminated) else signal.SIGINT
+        print(f"timesim: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for s, h in old.items():
+            if h is not None:
+                signal.signal(s, h)
+
+
+def _main(argv) -> int:
     warnings.formatwarning = _warning
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -1,0 +1,83 @@
+"""Signals on the command line: no traceback at any moment, a prompt stop of a run whose
+kernel calls are long (a large ensemble), and a run file that always says what happened."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+WHITE = str(ROOT / "runs" / "run_white.toml")
+CLI = [sys.executable, "-m", "timesim.cli"]
+# N = 1000, 512 members: one step is ~0.5 M member-segment-steps (~7 ms); a call of
+# 2048 steps would take > 10 s, so a prompt stop needs calls bounded in work
+LARGE = ["--set", "model.N=1000", "--set", "simulation.ensemble=512",
+         "--set", "simulation.duration=30", "--set", "simulation.max_height=1e-3",
+         "--set", "checkpoint.every=10", "--set", "output.traces='none'"]
+
+
+def _env():
+    return {**os.environ, "NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@pytest.mark.parametrize("delay_s", [0.3, 0.6, 1.2])
+def test_an_early_sigint_leaves_no_traceback(tmp_path, delay_s):
+    """SIGINT while the program loads or designs: status 130, no traceback, no
+    temporary file. (Earlier than ~0.2 s the interpreter may still be importing its
+    site packages, before any timesim code runs; a signal there is Python's own.)"""
+    p = subprocess.Popen(CLI + ["run", WHITE, "--out", str(tmp_path / "r.h5"), "--quiet"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
+    time.sleep(delay_s)
+    p.send_signal(signal.SIGINT)
+    err = p.stderr.read().decode()
+    rc = p.wait(timeout=120)
+    assert "Traceback" not in err, err
+    assert rc in (128 + signal.SIGINT, 0), (rc, err)
+    assert not list(tmp_path.glob(".*.tmp")), "a temporary file was left behind"
+
+
+def _start_large(out: Path):
+    p = subprocess.Popen(CLI + ["run", WHITE, "--out", str(out), *LARGE],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
+    first = p.stderr.readline().decode()     # the job's size: printed before the work
+    assert "512 member(s)" in first and "memory ~" in first, first
+    deadline = time.time() + 300
+    while not out.exists() and time.time() < deadline and p.poll() is None:
+        time.sleep(0.1)
+    assert out.exists(), p.stderr.read().decode()
+    time.sleep(1.0)                          # into the chunk loop
+    return p
+
+
+def test_sigterm_stops_a_large_ensemble_within_seconds(tmp_path):
+    from timesim.timedomain.run import info
+
+    out = tmp_path / "big.h5"
+    p = _start_large(out)
+    t = time.time()
+    p.send_signal(signal.SIGTERM)
+    rc = p.wait(timeout=120)
+    waited = time.time() - t
+    err = p.stderr.read().decode()
+    assert rc == 128 + signal.SIGTERM, err
+    assert waited < 8.0, f"took {waited:.1f} s to act on SIGTERM"
+    d = info(out)
+    assert d["status"] == "interrupted" and "SIGTERM" in d["message"]
+
+
+def test_a_second_sigint_gives_up_without_a_traceback(tmp_path):
+    from timesim.timedomain.run import info
+
+    out = tmp_path / "big.h5"
+    p = _start_large(out)
+    p.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    rc = p.wait(timeout=120)
+    err = p.stderr.read().decode()
+    assert "Traceback" not in err, err
+    assert rc == 128 + signal.SIGINT, err
+    assert info(out)["status"] == "interrupted"
