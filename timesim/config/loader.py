@@ -8,8 +8,10 @@ carries exactly what produced it.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import tomllib
+import warnings
 from pathlib import Path
 
 from timesim.config.neely_kim import NeelyKimParams
@@ -60,7 +62,24 @@ def apply_override(data: dict, assignment: str) -> None:
     node[keys[-1]] = parse_value(value.strip())
 
 
-def _build(cls, table: dict, where: str):
+def _check_applies(cls, table: dict, where: str) -> None:
+    """Refuse a key that does not apply to the section's chosen type (``cls.KEYS_OF``)."""
+    keys_of = getattr(cls, "KEYS_OF", None)
+    if keys_of is None:
+        return
+    sel = cls.SELECTOR
+    choice = table.get(sel, next(f.default for f in dataclasses.fields(cls) if f.name == sel))
+    if choice not in keys_of:       # an unknown choice fails in the dataclass, by name
+        return
+    extra = sorted(set(table) - keys_of[choice] - {sel})
+    if extra:
+        k = extra[0]
+        raise ValueError(f"[{where}] {k} = {table[k]!r}: does not apply to {sel} = "
+                         f"{choice!r} (its keys: {', '.join(sorted(keys_of[choice])) or 'none'}); "
+                         "remove it")
+
+
+def _build(cls, table: dict, where: str, strict: bool = True):
     if not isinstance(table, dict):
         raise ValueError(f"[{where}]: must be a table, got {table!r}")
     names = {f.name for f in dataclasses.fields(cls)}
@@ -78,11 +97,16 @@ def _build(cls, table: dict, where: str):
             kw[k] = tuple(v)
         if cls is ModelParams and isinstance(v, int) and k != "N":
             kw[k] = float(v)
-    return cls(**kw)
+    built = cls(**kw)            # each value checked first, then whether it applies
+    if strict:
+        _check_applies(cls, table, where)
+    return built
 
 
-def config_from_dict(data: dict) -> Config:
-    """Validated Config from a raw dict (as read from TOML)."""
+def config_from_dict(data: dict, strict: bool = True) -> Config:
+    """Validated Config from a raw dict (as read from TOML); ``strict``: also refuse keys
+    that do not apply to a section's chosen type (off for a config accepted before, e.g.
+    the one a run file stores)."""
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ValueError(f"unknown config section [{unknown[0]}]; allowed sections: "
@@ -96,21 +120,56 @@ def config_from_dict(data: dict) -> Config:
     if unused:
         raise ValueError(f"[{unused[0]}]: not used by [model] family = {family!r} "
                          f"({params.unused_reason}); remove the section")
-    built = {name: _build(cls, data.get(name, {}), name) for name, cls in sections.items()}
+    built = {name: _build(cls, data.get(name, {}), name, strict)
+             for name, cls in sections.items()}
     return Config(**built, text=dump_toml(data))
 
 
-def load_config(path: str | Path | None = None, overrides=(), text: str | None = None) -> Config:
-    """Read a TOML file (or ``text``), apply ``overrides``, validate."""
-    if text is None:
-        text = Path(path).read_text() if path is not None else ""
+def load_config(path: str | Path | None = None, overrides=(), text: str | None = None,
+                strict: bool = True) -> Config:
+    """Read a TOML file (or ``text``), apply ``overrides``, validate (``strict``: see
+    :func:`config_from_dict`)."""
+    if text is None and path is not None:
+        raw = Path(path).read_bytes()
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ValueError(f"{path}: not a TOML text file (byte {raw[e.start]:#04x} at "
+                             f"offset {e.start} is not UTF-8)") from None
+    text = text or ""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{path or 'config'}: invalid TOML: {e}") from None
+    from_file = copy.deepcopy(data)
     for a in overrides:
         apply_override(data, a)
-    return config_from_dict(data)
+    if strict:
+        _drop_left_over_keys(from_file, data)
+    return config_from_dict(data, strict)
+
+
+def _drop_left_over_keys(from_file: dict, data: dict) -> None:
+    """Where ``--set`` changed a section's type, drop (with one warning) the keys the file
+    wrote for its own type that do not apply to the new one, so ``--set
+    activity.type=none`` works on a config written for "cancel". Keys that do not apply
+    and were written together with the type are refused later (:func:`_check_applies`)."""
+    for name, cls in SECTIONS.items():
+        keys_of = getattr(cls, "KEYS_OF", None)
+        table, old = data.get(name), from_file.get(name, {})
+        if keys_of is None or not isinstance(table, dict) or not isinstance(old, dict):
+            continue
+        sel = cls.SELECTOR
+        choice = table.get(sel)
+        if choice == old.get(sel) or choice not in keys_of:
+            continue
+        dropped = [k for k in sorted(set(table) - keys_of[choice] - {sel})
+                   if k in old and table[k] == old[k]]
+        for k in dropped:
+            del table[k]
+        if dropped:
+            warnings.warn(f"[{name}] {', '.join(dropped)} of the config file do not apply to "
+                          f"{sel} = {choice!r} (set by --set): ignored", stacklevel=3)
 
 
 def toml_value(v) -> str:

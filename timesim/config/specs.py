@@ -166,6 +166,11 @@ class ActivitySpec:
     ``inactive = [a, b]`` forces C = 0 for a L < x < b L, on top of any type.
     """
 
+    # keys that apply to each type (the loader refuses the others); always: type, inactive
+    SELECTOR: ClassVar[str] = "type"
+    KEYS_OF: ClassVar[dict] = {"none": {"inactive"}, "cancel": {"f", "resonance", "inactive"},
+                               "profile": {"profile", "path", "inactive"}}
+
     type: str = "none"
     f: float = 0.99
     resonance: str = "self_consistent"
@@ -220,6 +225,10 @@ class NoiseSpec:
     power slope is -1 / +1 per decade of frequency between ``f_lo_hz`` and
     ``f_hi_hz``; its gain is 1 at the band's geometric centre.
     """
+
+    SELECTOR: ClassVar[str] = "color"
+    KEYS_OF: ClassVar[dict] = {"white": {"level"}, "pink": {"level", "f_lo_hz", "f_hi_hz"},
+                               "blue": {"level", "f_lo_hz", "f_hi_hz"}}
 
     color: str = "white"
     level: float = 1.0e-3   # Pa s^(1/2)
@@ -318,6 +327,13 @@ class InputSpec:
     resampled to 1/dt, from ``onset_s``, ramped, optionally looped.
     ``add_noise`` adds the [noise] input to a tone, click or wav. p_ref = 20 uPa.
     """
+
+    SELECTOR: ClassVar[str] = "type"
+    KEYS_OF: ClassVar[dict] = {
+        "noise": set(),
+        "tone": {"freq_hz", "level_db_spl", "ramp_s", "onset_s", "add_noise"},
+        "click": {"level_db_spl", "onset_s", "click_s", "period_s", "add_noise"},
+        "wav": {"path", "channel", "level_db_spl", "ramp_s", "onset_s", "loop", "add_noise"}}
 
     type: str = "noise"
     freq_hz: float = 1000.0     # Hz, tone frequency

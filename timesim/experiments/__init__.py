@@ -136,13 +136,16 @@ def load_experiment(path, *, quick: bool = False, overrides=()) -> Experiment:
     if not isinstance(quick_sets, list) or not all(isinstance(s, str) for s in quick_sets):
         raise ValueError(f"{path}: experiment.quick = {quick_sets!r}: expected a list of "
                          "'section.key=value' strings")
-    for s in (quick_sets if quick else []) + list(overrides):
-        apply_override(data, s)
+    sets = (quick_sets if quick else []) + list(overrides)
+    config_sets = [s for s in sets if not s.strip().startswith("experiment.")]
+    for s in sets:
+        if s not in config_sets:
+            apply_override(data, s)
     exp = data.pop("experiment")
     for key in ("figure", "title", "wall_time"):
         if not isinstance(exp.get(key, ""), str):
             raise ValueError(f"{path}: experiment.{key} = {exp[key]!r}: expected a string")
-    config = load_config(text=dump_toml(data))
+    config = load_config(text=dump_toml(data), overrides=config_sets)
     return Experiment(path=path, name=path.stem, kind=kind, figure=exp.get("figure", kind),
                       title=exp.get("title", path.stem), quick=quick,
                       wall_time=exp.get("wall_time", "not measured"), config=config,

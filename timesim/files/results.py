@@ -76,8 +76,9 @@ def _attr_value(v):
 
 
 def resolved_config_text(config) -> str:
-    """TOML of every field of a :class:`~timesim.config.specs.Config`, defaults included
-    (unset optional keys left out); ``load_config(text=...)`` gives the same Config."""
+    """TOML of every field of a :class:`~timesim.config.specs.Config` that applies,
+    defaults included (unset optional keys, and keys that do not apply to a section's
+    type, left out); ``load_config(text=...)`` gives the same Config."""
     from timesim.config.loader import SECTIONS, dump_toml
 
     def clean(v):
@@ -87,9 +88,17 @@ def resolved_config_text(config) -> str:
             return list(v)
         return v
 
+    def section(name):
+        spec = getattr(config, name)
+        table = clean(dataclasses.asdict(spec))
+        keys_of = getattr(spec, "KEYS_OF", None)
+        if keys_of is not None:
+            keep = keys_of[table[spec.SELECTOR]] | {spec.SELECTOR}
+            table = {k: v for k, v in table.items() if k in keep}
+        return table
+
     skip = {"kernel", "activity", "stiffness"} if config.model.family == "neely_kim" else set()
-    return dump_toml({name: clean(dataclasses.asdict(getattr(config, name)))
-                      for name in SECTIONS if name not in skip})
+    return dump_toml({name: section(name) for name in SECTIONS if name not in skip})
 
 
 def write_result(path, kind: str, config_text: str,

@@ -219,15 +219,21 @@ class Waveform:
 
 def waveform_pressure_table(spec: InputSpec, wave: Waveform, dt: float) -> np.ndarray:
     """The waveform in Pa at the step rate 1/dt (before onset offset and ramp)."""
+    src = f"InputSpec.path = {spec.path!r}" if spec.path else "waveform"
     x = np.asarray(wave.samples, float)
-    if x.ndim != 1 or x.size < 2 or not np.all(np.isfinite(x)):
-        raise ValueError("waveform: need a 1-D array of at least 2 finite samples")
+    if x.ndim != 1 or x.size < 2:
+        raise ValueError(f"{src}: holds {x.size} sample(s) of shape {x.shape}; need a 1-D "
+                         "sound of at least 2 samples")
+    bad = np.flatnonzero(~np.isfinite(x))
+    if bad.size:
+        raise ValueError(f"{src}: {bad.size} sample(s) are NaN or infinite, the first at "
+                         f"sample {bad[0]} (t = {bad[0] / wave.rate_hz:.6g} s)")
     if not wave.rate_hz > 0:
-        raise ValueError(f"waveform rate {wave.rate_hz!r}: must be > 0 Hz")
+        raise ValueError(f"{src}: sample rate {wave.rate_hz!r}: must be > 0 Hz")
     if not wave.in_pascal:
         rms = float(np.sqrt(np.mean(x ** 2)))
         if rms == 0:
-            raise ValueError("waveform: all samples are zero; cannot scale it to "
+            raise ValueError(f"{src}: all samples are zero; cannot scale it to "
                              f"level_db_spl = {spec.level_db_spl}")
         x = x * (level_pa(spec.level_db_spl) / rms)
     return resample(x, wave.rate_hz, dt)
