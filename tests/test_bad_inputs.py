@@ -42,6 +42,30 @@ CASES = [
     (["run", WHITE, *SHORT, "--set", 'input.type="tone"', "--set", "input.freq_hz=60000",
       "--out", "{new}"], 2, "InputSpec.freq_hz = 60000 Hz: at or above the Nyquist frequency"),
     (["tone", QUICK, *SMALL, "--freq", "inf"], 2, "freq_hz = inf: must be > 0"),
+    # jobs larger than the machine: refused up front with the estimate and the limit
+    (["modes", QUICK, "--set", "model.N=10000000"], 2,
+     "the model design at N = 10000000 needs ~447 GiB of memory (estimate)"),
+    (["modes", QUICK, "--fast", "--set", "model.N=10000000"], 2, "reduce model.N"),
+    (["spectrum", QUICK, "--set", "model.N=10000000"], 2, "reduce model.N"),
+    (["run", WHITE, "--set", "model.N=10000000", "--out", "{new}"], 2, "reduce model.N"),
+    (["run", WHITE, *SHORT, "--set", "simulation.ensemble=64", "--set", "output.traces='all'",
+      "--set", "output.record_every=1e-5", "--set", "simulation.duration=1000",
+      "--out", "{new}"], 2, "new.h5: the run would write ~"),
+    # files that are not what they should be: named, with the cause
+    (["modes", "{binary}"], 2, "binary.toml: not a TOML text file (byte"),
+    (["run", WHITE, *SHORT, "--set", 'input.type="wav"', "--set", 'input.path="{empty_wav}"',
+      "--out", "{new}"], 2, "empty.wav': holds 0 sample(s)"),
+    (["run", WHITE, *SHORT, "--set", 'input.type="wav"', "--set", 'input.path="{nan_wav}"',
+      "--out", "{new}"], 2, "nan.wav': 1000 sample(s) are NaN or infinite, the first at sample 1"),
+    (["modes", QUICK, *SMALL, "--set", 'activity.type="profile"', "--set",
+      'activity.path="{nan_profile}"'], 2, "C holds 29 non-finite value(s), first C[0] = nan"),
+    # keys that do not apply to the chosen type
+    (["run", WHITE, *SHORT, "--set", "input.click_s=0.001", "--out", "{new}"], 2,
+     "[input] click_s = 0.001: does not apply to type = 'noise'"),
+    (["modes", QUICK, *SMALL, "--set", 'activity.type="none"', "--set",
+      'activity.path="{nan_profile}"'], 2, "[activity] path = "),
+    (["spectrum", QUICK, *SMALL, "--set", "noise.f_lo_hz=10"], 2,
+     "[noise] f_lo_hz = 10: does not apply to color = 'white'"),
 ]
 
 
@@ -51,7 +75,19 @@ def files(tmp_path):
     out.write_bytes(b"a file that must survive")
     d = tmp_path / "folder"
     d.mkdir()
-    return {"out": str(out), "dir": str(d), "new": str(tmp_path / "new.h5")}
+    import h5py
+    import numpy as np
+    from scipy.io import wavfile
+    (tmp_path / "binary.toml").write_bytes(bytes(range(128, 256)) * 3)
+    wavfile.write(tmp_path / "empty.wav", 48000, np.zeros(0, np.float32))
+    wavfile.write(tmp_path / "nan.wav", 48000, np.array([0.1, np.nan] * 1000, np.float32))
+    with h5py.File(tmp_path / "nan_profile.h5", "w") as f:
+        f["C"] = np.full(29, np.nan)
+    return {"out": str(out), "dir": str(d), "new": str(tmp_path / "new.h5"),
+            **{k: str(tmp_path / n) for k, n in (("binary", "binary.toml"),
+                                                  ("empty_wav", "empty.wav"),
+                                                  ("nan_wav", "nan.wav"),
+                                                  ("nan_profile", "nan_profile.h5"))}}
 
 
 @pytest.mark.parametrize("argv, status, fragment", CASES, ids=[" ".join(c[0][:1] + c[0][3:])
@@ -62,6 +98,7 @@ def test_bad_input_is_refused_by_name(capsys, files, argv, status, fragment):
     err = capsys.readouterr().err
     assert err.startswith("timesim: error: ") and fragment in err, err
     assert Path(files["out"]).read_bytes() == b"a file that must survive"
+    assert not Path(files["new"]).exists()
 
 
 @pytest.mark.parametrize("setting, fragment", [
@@ -139,3 +176,51 @@ def test_progress_without_a_terminal_is_plain_lines(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "\r" not in p.stderr
     assert p.stderr.count("sweep modes: 2 / 2 points, wall ") == 1, p.stderr
+
+
+def test_a_machine_too_small_refuses_dense_modes_and_a_run(capsys, tmp_path, monkeypatch):
+    """With memory for the design only: the dense eigenproblem and the time-domain run
+    are refused by name, with their estimates, before they allocate."""
+    import timesim.resources as resources
+    from timesim.config.loader import load_config
+    from timesim.model.family import design_memory
+
+    cfg = load_config(QUICK, overrides=["model.N=600"])   # dense: 2398 states, ~180 MiB
+    monkeypatch.setattr(resources, "available_memory", lambda: design_memory(cfg) + 2 ** 20)
+    assert main(["modes", QUICK, "--set", "model.N=600"]) == 2
+    assert "dense eigenvalues of 2398 states needs ~" in capsys.readouterr().err
+    assert main(["run", WHITE, *SHORT, "--set", "model.N=600", "--out",
+                 str(tmp_path / "r.h5")]) == 2
+    assert "the time-domain run (N = 600, 1 members) needs ~" in capsys.readouterr().err
+    assert not (tmp_path / "r.h5").exists()
+
+
+def test_resume_until_nan_is_refused(capsys, tmp_path):
+    out = str(tmp_path / "r.h5")
+    assert main(["run", WHITE, *SHORT, "--out", out]) == 0
+    assert main(["resume", out, "--until", "nan", "--quiet"]) == 2
+    assert "--until nan: must be a finite model time" in capsys.readouterr().err
+
+
+def test_type_switched_by_set_drops_the_files_other_keys_with_one_warning():
+    """``--set activity.type=none`` on a config written for 'cancel' works: the file's f
+    and resonance no longer apply and are dropped with one warning."""
+    p = subprocess.run([sys.executable, "-m", "timesim.cli", "modes", QUICK, *SMALL, "--set",
+                        'activity.type="none"', "--json"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.count("timesim: warning: ") == 1, p.stderr
+    assert ("[activity] f, resonance of the config file do not apply to type = 'none'"
+            in p.stderr), p.stderr
+
+
+def test_a_scheduler_that_does_not_answer_leaves_no_file(tmp_path):
+    out = tmp_path / "sweep.h5"
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+    p = subprocess.run([sys.executable, "-m", "timesim.cli", "sweep", "modes", QUICK,
+                        "--grid", "model.N=20,30", "--out", str(out), "--scheduler",
+                        "tcp://127.0.0.1:9"], capture_output=True, text=True, timeout=120,
+                       env=env)
+    assert p.returncode == 2, p.stderr
+    assert "--scheduler 'tcp://127.0.0.1:9': cannot connect" in p.stderr, p.stderr
+    assert not list(tmp_path.iterdir())

@@ -215,3 +215,25 @@ def test_a_foreign_file_as_run_or_profile_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match=r"ActivitySpec.path = .*notes.h5.*not an HDF5 file"):
         design(load_config(text=f'[model]\nN = 20\n[activity]\ntype = "profile"\n'
                                 f'path = "{p}"\n'))
+
+
+def test_two_runs_started_together_on_one_new_path(tmp_path):
+    """Concurrent writers: of two `timesim run` started at once on the same new path,
+    one completes and the other is refused by name; the file is the winner's, whole."""
+    from timesim.timedomain.run import info
+
+    cfg = Path(__file__).resolve().parents[1] / "runs" / "run_white.toml"
+    out = tmp_path / "shared.h5"
+    argv = [sys.executable, "-m", "timesim.cli", "run", str(cfg), "--out", str(out),
+            "--quiet", "--set", "model.N=30", "--set", "simulation.duration=1"]
+    procs = [subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    results = [(p.wait(timeout=600), p.stderr.read()) for p in procs]
+    codes = sorted(rc for rc, _ in results)
+    assert codes == [0, 2], results
+    loser = next(err for rc, err in results if rc == 2)
+    assert "shared.h5" in loser and ("exists" in loser or "meanwhile" in loser
+                                     or "being written by process" in loser), loser
+    d = info(out)
+    assert d["status"] == "completed" and d["model_time_s"] == pytest.approx(1.0)
+    assert not list(tmp_path.glob(".*.tmp"))

@@ -252,7 +252,7 @@ def map_points(func: Callable, points, on_batch: Callable, *, kwargs=None,
             own_cluster = local_cluster(workers)
             own_client = client = Client(own_cluster)
         else:
-            own_client = client = Client(scheduler)
+            own_client = client = connect(scheduler)
     try:
         run = uuid.uuid4().hex[:8]
         keys = [f"sweep-{run}-{i}" for i in range(len(points))]
@@ -317,6 +317,28 @@ def sweep(command: str, config, axes, out, *, options=None, sets=(), scheduler=N
     if workers < 0:
         raise ValueError(f"--workers {workers}: must be >= 0 (0: in this process)")
     base, points = build_points(config, axes, sets)
+    own_client = None
+    if client is None and scheduler is not None:   # connect before the file exists
+        client = own_client = connect(scheduler)
+    try:
+        return _sweep(command, out, options, base, points, axes, workers, client,
+                      progress, t0)
+    finally:
+        if own_client is not None:
+            own_client.close()
+
+
+def connect(scheduler: str):
+    """A dask Client of the scheduler at ``scheduler`` (address), or a ValueError naming it."""
+    from dask.distributed import Client
+
+    try:
+        return Client(scheduler)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ValueError(f"--scheduler {scheduler!r}: cannot connect ({e})") from None
+
+
+def _sweep(command, out, options, base, points, axes, workers, client, progress, t0):
     store = SweepFile.open(out, command=command, options=options, base=base, axes=axes,
                            n_points=len(points))
     todo = [p for p in points if not store.done[p.index]]
@@ -328,7 +350,7 @@ def sweep(command: str, config, axes, out, *, options=None, sets=(), scheduler=N
     try:
         failed = map_points(command_task, todo, lambda batch: store.commit(batch, run_id),
                             kwargs={"command": command, "options": options},
-                            scheduler=scheduler, workers=workers, client=client,
+                            workers=workers, client=client,
                             progress=bar.add if bar else None)
     finally:
         if bar is not None:

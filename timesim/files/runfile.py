@@ -125,6 +125,27 @@ def ensure_space(path: Path, nbytes: int) -> None:
                             f"`timesim resume {path}`")
 
 
+def _publish(tmp: Path, path: Path, overwrite: bool) -> None:
+    """Rename the finished ``tmp`` to ``path``; without ``overwrite`` atomically only if
+    ``path`` does not exist (a hard link), so of two runs started together on one new
+    path exactly one gets it."""
+    if overwrite:
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise ValueError(f"{path}: created meanwhile by another process; pass overwrite "
+                         "(CLI: --force) to replace it, or resume it") from None
+    except OSError:                  # a file system without hard links
+        if path.exists():
+            raise ValueError(f"{path}: exists; pass overwrite (CLI: --force) to replace "
+                             "it, or resume it") from None
+        os.replace(tmp, path)
+        return
+    os.unlink(tmp)
+
+
 def pid_alive(pid: int) -> bool:
     """True if process ``pid`` exists on this host (also when it belongs to another user)."""
     try:
@@ -229,7 +250,7 @@ class RunWriter:
             for name, rows in (initial or {}).items():
                 w.append(name, rows)
             w.checkpoint(first, "running", "")
-            os.replace(tmp, path)
+            _publish(tmp, path, overwrite)
             w.path = path
         except BaseException:
             f.close()
