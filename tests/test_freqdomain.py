@@ -3,14 +3,15 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from timesim.solvers.freqdomain import (mean_square_height, mean_square_jvp, stability_criterion,
-                                tone_response, transfer_function)
+from timesim.solvers.freqdomain import (mean_square_height, mean_square_jvp, net_friction_map,
+                                        resonance_net_friction, stability_criterion,
+                                        tone_response, transfer_function)
 from timesim.model.noise import noise_spectrum
 from timesim.constants import TWO_PI
 from timesim.config.specs import NoiseSpec
 from timesim.solvers.statespace import jacobian, layout, state_scaling
 
-from conftest import KERNELS
+from conftest import KERNELS, make_model
 
 
 @pytest.mark.parametrize("variant", ["standard", "talmadge"])
@@ -153,3 +154,55 @@ def test_stability_criterion_agrees_with_eigenvalues(model_factory, kernel, pred
     ext = lam[(lam.imag > 0) & (lam.imag < m.w_res_last)]
     assert (ext.real.max() > 0) == predicted
     assert np.all(np.isnan(w_worst[~unstable]))
+
+
+# --------------------------------------------------------------------------- net friction
+
+@pytest.mark.parametrize("variant", ["standard", "talmadge"])
+@pytest.mark.parametrize("kernel", list(KERNELS))
+def test_net_friction_map_at_resonance(model_factory, kernel, variant):
+    # the map on a common frequency axis, read on its diagonal, against the per-point
+    # route of resonance_net_friction, and against C_100f's defining identity 1 - f
+    m = model_factory(kernel=kernel, variant=variant)
+    xi_net = net_friction_map(m, m.w_res)
+    assert xi_net.shape == (m.w_res.size, m.x.size)
+    diag = np.diagonal(xi_net)
+    assert np.allclose(diag, resonance_net_friction(m), rtol=1e-12, atol=0)
+    assert np.allclose(diag, 1 - 0.9, rtol=0, atol=1e-10)  # conftest's f = 0.9
+
+
+@pytest.mark.parametrize("variant", ["standard", "talmadge"])
+def test_net_friction_map_exponential_by_hand(variant):
+    # g~ = xi w0^2 / (r + i w) gives Im Z = xi w - C xi w0^2 w / (r^2 + w^2), so
+    # Xi_net = 1 - C w0^2 / (r^2 + w^2) with r = alpha w_res_pas(x): xi(x) cancels
+    alpha, N = 1.5, 40                      # conftest's exponential kernel
+    p = make_model(N=N, variant=variant, activity='type = "none"').params
+    x = np.arange(1, N) * p.L / N
+    # a hand-made profile of the size of C_100 ~ (1 + alpha^2) e^{-2kx}, so that the
+    # active term is O(1) and the model keeps a resonance everywhere
+    C = (1 + alpha ** 2) * np.exp(-2 * p.k * x) * (0.2 + 0.6 * np.sin(np.arange(1, N)) ** 2)
+    prof = ", ".join(repr(float(v)) for v in C)
+    m = make_model(N=N, kernel="exponential", variant=variant,
+                   activity=f'type = "profile"\nprofile = [{prof}]')
+    w_pas = p.w0 * np.exp(-p.k * x) + (p.w1 if variant == "talmadge" else 0.0)
+    w = np.geomspace(2 * np.pi * 10, 2 * np.pi * 30e3, 25)[:, None]
+    active = C * p.w0 ** 2 / ((alpha * w_pas) ** 2 + w ** 2)
+    got = net_friction_map(m, w[:, 0])
+    assert np.all(np.abs(got - (1 - active)) <= 1e-12 * (1 + active))
+
+
+def test_net_friction_map_passive_and_derivative(model_factory):
+    passive = model_factory(kernel="zero_derivative", activity='type = "none"')
+    w = np.geomspace(100.0, 2e5, 7)
+    assert np.all(net_friction_map(passive, w) == 1.0)
+    # the derivative kernel g~ = -i w xi: Xi_net = 1 - C at every frequency
+    d = model_factory(kernel="derivative", activity='type = "cancel"\nf = 0.99')
+    assert np.allclose(net_friction_map(d, w), 1 - d.C[None, :], rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("omega, match", [([100.0, 0.0], r"omega = 0\.0 \(entry 1\)"),
+                                          ([np.nan], "omega = nan"),
+                                          ([[1.0, 2.0]], "shape")])
+def test_net_friction_map_bad_omega(model_factory, omega, match):
+    with pytest.raises(ValueError, match=match):
+        net_friction_map(model_factory(), omega)

@@ -230,7 +230,7 @@ def kernel_variants(config, options: Options, progress) -> ExperimentResult:
     """Per kernel variant (``variants``: label, kernel table, optional f): the eigen
     verdict (dense for small J, fast path otherwise), the analytic criterion per
     point, and Xi_net(x0, w) for 0 < w < 1.5 w_res(x0)."""
-    from timesim.solvers.freqdomain import stability_criterion
+    from timesim.solvers.freqdomain import net_friction_map, stability_criterion
     from timesim.model import design
 
     default = [{"label": "zero derivative (1, 2)",
@@ -253,7 +253,7 @@ def kernel_variants(config, options: Options, progress) -> ExperimentResult:
         n0 = int(np.abs(m.x - 1e-3 * x0_mm).argmin())
         u = np.linspace(0, 1.5, n_w + 1)[1:]
         w_axis = u
-        xi = m.net_friction(u * m.w_res[n0])[:, n0]
+        xi = net_friction_map(m, u * m.w_res[n0])[:, n0]
         for key, val in (("stable", stable), ("max_growth", growth), ("method", method),
                          ("n_ext", ext.size), ("n_ext_unstable", int(np.sum(ext.real >= 0))),
                          ("crit", crit), ("crit_any", bool(crit.any())), ("xi_curve", xi),
@@ -350,6 +350,7 @@ def mode_structure(config, options: Options, progress) -> ExperimentResult:
     ``map_f_max_hz``, ``map_n_freq`` the log-spaced frequency grid of the map.
     """
     from timesim.solvers.eigen import modes, stability, uncoupled_eigenvalues
+    from timesim.solvers.freqdomain import net_friction_map
     from timesim.model import design
 
     localized_hz = options.take("localized_hz", [1000.0, 10000.0], lo=1.0, hi=1e6)
@@ -374,7 +375,7 @@ def mode_structure(config, options: Options, progress) -> ExperimentResult:
     unc = uncoupled_eigenvalues(model)
     progress(2, 3)
     f_map = np.geomspace(f_lo, f_hi, n_freq)
-    xi_net = model.net_friction(TWO_PI * f_map)
+    xi_net = net_friction_map(model, TWO_PI * f_map)
     progress(3, 3)
     datasets = {
         "x": (model.x, "m", "BM positions x_1..x_{N-1}"),

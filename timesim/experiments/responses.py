@@ -172,7 +172,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
     """self_tune for each of ``cases`` (noise colour, target) from the config's
     activity: oscillating eigenvalues before and after, u(x) = Xi_net(x, w_res) and
     Xi_net(x0, w) after, C, target and achieved RMS, residual history and status."""
-    from timesim.solvers.freqdomain import resonance_net_friction
+    from timesim.solvers.freqdomain import net_friction_map, resonance_net_friction
     from timesim.solvers.poles import resonance_poles
     from timesim.model import design
     from timesim.model.noise import noise_spectrum
@@ -205,7 +205,7 @@ def self_tuning(config, options: Options, progress) -> ExperimentResult:
         for key, val in (("before", before), ("after", after), ("history", r.residual_history),
                          ("C", r.model.C), ("h0", r.h0), ("rms", np.sqrt(r.mean_square)),
                          ("u", resonance_net_friction(r.model)),
-                         ("xi_x0", r.model.net_friction(u_axis * r.model.w_res[n0])[:, n0]),
+                         ("xi_x0", net_friction_map(r.model, u_axis * r.model.w_res[n0])[:, n0]),
                          ("status", r.status), ("worst", r.worst),
                          ("converged", r.converged),
                          ("iterations", r.iterations),

@@ -143,6 +143,7 @@ def phase_diagram(config, options: Options, progress, *, ow_factor: float | None
     """
     from timesim.commands import sweep as sw
     from timesim.model import design
+    from timesim.solvers.freqdomain import net_friction_map
 
     families = options.take("families", list(FAMILIES), kind=str)
     fs = options.take("f", [0.9, 0.99, 1.0], lo=0.0, hi=1.5)
@@ -226,10 +227,10 @@ def phase_diagram(config, options: Options, progress, *, ow_factor: float | None
         alphas = {k: float(s[k]) for k in FAMILIES[s["kernel"]]}
         model = design(_family_config(config, s["kernel"], alphas, s["f"], xi_ow=xi_ow))
         i_x0 = int(np.abs(model.x - x0).argmin())
-        curves.append(model.net_friction(TWO_PI * freq)[:, i_x0])
+        curves.append(net_friction_map(model, TWO_PI * freq)[:, i_x0])
         w_r = model.w_res[i_x0]
         w_res_x0.append(w_r)
-        at_res.append(model.net_friction([w_r])[0, i_x0])
+        at_res.append(net_friction_map(model, [w_r])[0, i_x0])
         sel_verdicts.append(verdict(model))
         if ow_factor is not None:
             from timesim.solvers.eigen import stability_fast

@@ -100,11 +100,6 @@ class BoxModel(Grid):
         """Z(x_n, omega[i, n]) (1/s^2) at per-point frequencies omega of shape (k, n_bm)."""
         return impedance_at(self.K, self.xi, self.C, self.terms, omega)
 
-    def net_friction(self, omega) -> np.ndarray:
-        """Xi_net(x_n, w) = Im Z / (xi_n w), shape (len(omega), n_bm); 1 when passive."""
-        omega = np.atleast_1d(np.asarray(omega, float))
-        return self.impedance(omega).imag / (self.xi * omega[:, None])
-
     @property
     def n_local(self) -> int:
         """States per BM element: v, h and one per kernel exponential."""

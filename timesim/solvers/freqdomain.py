@@ -26,11 +26,21 @@ class TransferFunction(NamedTuple):
     ow: np.ndarray     # m/Pa, complex, shape (n_w,): OW displacement per P_ec
 
 
+def _positive_omega(omega) -> np.ndarray:
+    """``omega`` as a 1-D float array, refused unless every entry is finite and > 0."""
+    omega = np.atleast_1d(np.asarray(omega, float))
+    if omega.ndim != 1:
+        raise ValueError(f"omega: has shape {omega.shape}; need a 1-D list of frequencies")
+    bad = ~(np.isfinite(omega) & (omega > 0))
+    if bad.any():
+        raise ValueError(f"omega = {float(omega[bad][0])!r} (entry {np.flatnonzero(bad)[0]}): "
+                         "frequencies must be finite and > 0 rad/s")
+    return omega
+
+
 def transfer_function(model: Model, omega) -> TransferFunction:
     """H_n(w) for every BM point at the angular frequencies ``omega`` (rad/s, > 0)."""
-    omega = np.atleast_1d(np.asarray(omega, float))
-    if np.any(omega <= 0) or not np.all(np.isfinite(omega)):
-        raise ValueError("omega: frequencies must be finite and > 0 rad/s")
+    omega = _positive_omega(omega)
     h = np.empty((omega.size, model.x.size), complex)
     ow = np.empty(omega.size, complex)
     frequency_kernels.transfer(omega, freq_args(model), h, ow)
@@ -77,11 +87,27 @@ class MeanSquare(NamedTuple):
     panels: tuple          # final quadrature panels (a, b, w_max), for mean_square_jvp
 
 
+def _relative_friction(model: Model, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Xi_net = Im Z / (xi w) (1) of impedances z (1/s^2) at the frequencies w (rad/s),
+    z and w broadcast against the BM points on their last axis."""
+    return z.imag / (model.xi * w)
+
+
+def net_friction_map(model: Model, omega) -> np.ndarray:
+    """Xi_net(x_n, w) = Im Z(x_n, w) / (xi(x_n) w) (1, signed), shape (len(omega), n_bm):
+    the net friction (passive friction plus the hair cells' contribution) relative to
+    the passive friction xi(x_n), at the BM points x_n = ``model.x`` and the angular
+    frequencies ``omega`` (rad/s, finite, > 0). 1 where C = 0; < 0 where the place pumps
+    energy in at w. Times ``model.xi`` it is the net friction per unit mass (1/s)."""
+    omega = _positive_omega(omega)
+    return _relative_friction(model, model.impedance(omega), omega[:, None])
+
+
 def resonance_net_friction(model: Model) -> np.ndarray:
-    """u_n = Xi_net(x_n, w_res(x_n)) = Im Z / (xi_n w_res) (1, signed): the local net
-    friction at resonance, 1 when passive, 1 - f under C_100f."""
-    z = model.impedance_at(model.w_res[None, :])[0]
-    return z.imag / (model.xi * model.w_res)
+    """u_n = Xi_net(x_n, w_res(x_n)) (1, signed): the local net friction at resonance,
+    1 when passive, 1 - f under C_100f."""
+    w = model.w_res[None, :]
+    return _relative_friction(model, model.impedance_at(w), w)[0]
 
 
 def local_half_width(model: Model) -> np.ndarray:
