@@ -11,6 +11,9 @@ from timesim.constants import TWO_PI
 from timesim.config.specs import NoiseSpec
 from timesim.solvers.statespace import jacobian, layout, state_scaling
 
+from timesim.config.loader import load_config
+from timesim.model import design
+
 from conftest import KERNELS, make_model
 
 
@@ -206,3 +209,70 @@ def test_net_friction_map_passive_and_derivative(model_factory):
 def test_net_friction_map_bad_omega(model_factory, omega, match):
     with pytest.raises(ValueError, match=match):
         net_friction_map(model_factory(), omega)
+
+
+# --------------------------------------------------------------------------- criterion at x = L
+
+@pytest.mark.parametrize("kernel", list(KERNELS))
+def test_criterion_at_apex_is_the_last_point(model_factory, kernel):
+    m = model_factory(N=60, kernel=kernel, activity='type = "cancel"\nf = 0.99')
+    unstable, w_worst = stability_criterion(m)
+    apex, w_apex = stability_criterion(m, at="apex")
+    assert apex.shape == w_apex.shape == (1,)
+    assert apex[0] == unstable[-1]
+    assert np.array_equal(w_apex, w_worst[-1:], equal_nan=True)
+
+
+def test_criterion_at_apex_sees_only_the_apex_kernel(model_factory):
+    # conftest's piecewise kernel: exponential alpha = 1 for x < 0.4 L, flagged at
+    # f = 0.9 (1 < sqrt(0.9/0.1) = 3), zero derivative (1, 2) at the apex, not flagged
+    m = model_factory(N=60, kernel="piecewise")
+    unstable, _ = stability_criterion(m)
+    base = m.x < 0.4 * m.params.L
+    assert unstable[base].all() and not unstable[~base].any()
+    assert not stability_criterion(m, at="apex")[0][0]
+
+
+@pytest.mark.parametrize("variant", ["standard", "talmadge"])
+@pytest.mark.parametrize("resonance", ["passive", "self_consistent"])
+@pytest.mark.parametrize("f", [0.9, 0.99])
+def test_criterion_exponential_apex_equals_all(variant, resonance, f):
+    # For g~ = xi w0^2 / (r + i w), r = alpha w_pas, and C_100f evaluated at w_R:
+    # Xi_net(x, w) = 1 - f (r^2 + w_R^2) / (r^2 + w^2), increasing in w, so a point is
+    # flagged iff Xi_net(x, 0+) < 0, i.e. (1 - f) alpha^2 < f u_R^2 with u_R = w_R / w_pas:
+    # u_R = 1 ("passive"), u_R^2 = 1 + f alpha xi / w_pas ("self_consistent", from
+    # w_res^2 = K + f xi r). u_R never decreases towards the apex (xi / w_pas grows),
+    # so the apex verdict is the all-x verdict ("flagged somewhere"). On the sampled
+    # grid the verdict is decided by its first frequency w_1 = w_res / n_grid.
+    alphas = list(np.geomspace(1.0, 20.0, 12))
+    if resonance == "self_consistent":
+        # between the thresholds of the first and the last BM point, which solve
+        # (1 - f) a^2 = f (1 + f a eps) with eps = xi / w_pas: only part of the BM is flagged
+        passive = make_model(N=60, variant=variant, activity='type = "none"')
+        eps = passive.xi[[0, -1]] / passive.w_pas[[0, -1]]
+        a_x = (f * f * eps + np.sqrt((f * f * eps) ** 2 + 4 * (1 - f) * f)) / (2 * (1 - f))
+        alphas.append(float(np.sqrt(a_x[0] * a_x[1])))
+    for alpha in alphas:
+        m = design(load_config(text=f'[model]\nN = 60\nvariant = "{variant}"\n[kernel]\n'
+                                    f'type = "exponential"\nalpha = {float(alpha)!r}\n'
+                                    f'[activity]\ntype = "cancel"\nf = {f}\n'
+                                    f'resonance = "{resonance}"\n'))
+        u_R2 = 1 + (f * alpha * m.xi / m.w_pas if resonance == "self_consistent" else 0 * m.xi)
+        n_grid = 2000
+        lhs = (1 - f) * alpha ** 2
+        rhs = f * u_R2 - (m.w_res / (n_grid * m.w_pas)) ** 2
+        clear = np.abs(lhs - rhs) > 1e-9 * rhs   # rounding of Im Z
+        unstable, _ = stability_criterion(m, n_grid)
+        assert np.array_equal(unstable[clear], (lhs < rhs)[clear]), alpha
+        assert stability_criterion(m, at="apex")[0][0] == unstable.any(), alpha
+        if resonance == "passive":   # one verdict everywhere: alpha < sqrt(f / (1 - f))
+            assert unstable.all() or not unstable.any()
+            if abs(alpha - np.sqrt(f / (1 - f))) > 1e-3 * alpha:   # the grid moves it ~1e-7
+                assert unstable.any() == (alpha < np.sqrt(f / (1 - f)))
+    if resonance == "self_consistent":   # the last alpha: flagged near the apex only
+        assert unstable[-1] and not unstable[0]
+
+
+def test_criterion_bad_at(model_factory):
+    with pytest.raises(ValueError, match=r"at = 'base'.*'all', 'apex'"):
+        stability_criterion(model_factory(), at="base")

@@ -66,15 +66,26 @@ def tone_response(model: Model, freq_hz: float, level_db_spl: float = 0.0) -> To
                         level_db_spl)
 
 
-def stability_criterion(model: Model, n_grid: int = 2000):
+CRITERION_POINTS = ("all", "apex")
+
+
+def stability_criterion(model: Model, n_grid: int = 2000, *, at: str = "all"):
     """Analytic criterion for extended modes, per BM point: unstable where
-    Im Z(x, w) < 0 for some 0 < w < w_res(x). Returns (unstable (n_bm,) bool,
-    w_worst (n_bm,) rad/s: the w of most negative Im Z, NaN where stable)."""
+    Im Z(x, w) < 0 for some 0 < w < w_res(x), sampled at w = (k / n_grid) w_res(x),
+    k = 1 .. n_grid - 1. Returns (unstable bool, w_worst rad/s: the w of most negative
+    Im Z, NaN where stable), of shape (n_bm,) for ``at = "all"`` and (1,) for
+    ``at = "apex"``, the apex-most BM point x_{N-1} = L - dx alone (the point x = L is
+    the helicotrema, p = 0, with no BM element; the same point sets ``w_res_last``)."""
+    if at not in CRITERION_POINTS:
+        raise ValueError(f"stability_criterion: at = {at!r}; allowed: "
+                         f"{', '.join(map(repr, CRITERION_POINTS))}")
     u = np.linspace(0, 1, n_grid + 1)[1:-1]
     w = u[:, None] * model.w_res[None, :]
     im = model.impedance_at(w).imag
+    if at == "apex":
+        w, im = w[:, -1:], im[:, -1:]
     unstable = (im < 0).any(axis=0)
-    worst = w[np.argmin(im, axis=0), np.arange(model.x.size)]
+    worst = w[np.argmin(im, axis=0), np.arange(w.shape[1])]
     return unstable, np.where(unstable, worst, np.nan)
 
 
