@@ -6,7 +6,8 @@ Layers, lowest first (a module may import its own layer and the ones below):
     config       TOML -> validated, frozen parameter dataclasses
     files        HDF5 result, run and sweep files; JSON values
     model        grid, families, kernels, activity, noise spectra: one model definition
-    solvers      state space, eigen, poles, frequency domain, quadrature, self-tuning
+    solvers      state space, eigen, poles, frequency domain, quadrature, self-tuning,
+                 stability thresholds
     timedomain   stepper, inputs, adaptation, the checkpointed run
     validation   the time domain against the spectral solvers
     commands     the service layer: config -> result object, sweeps

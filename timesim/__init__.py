@@ -35,9 +35,11 @@ _EXPORTS = {
     "Modes": "solvers.eigen", "StabilitySummary": "solvers.eigen",
     "FastStability": "solvers.eigen", "UncoupledModes": "solvers.eigen",
     "element_modes": "solvers.mode_analysis", "ElementModes": "solvers.mode_analysis",
+    "exponential_threshold": "solvers.thresholds", "AlphaThreshold": "solvers.thresholds",
     # frequency domain and self-tuning
     "transfer_function": "solvers.freqdomain", "tone_response": "solvers.freqdomain",
     "mean_square_height": "solvers.freqdomain", "stability_criterion": "solvers.freqdomain",
+    "net_friction_map": "solvers.freqdomain",
     "TransferFunction": "solvers.freqdomain", "ToneResponse": "solvers.freqdomain",
     "MeanSquare": "solvers.freqdomain",
     "self_tune": "solvers.tuning", "TuningResult": "solvers.tuning",
