@@ -26,11 +26,21 @@ class TransferFunction(NamedTuple):
     ow: np.ndarray     # m/Pa, complex, shape (n_w,): OW displacement per P_ec
 
 
+def _positive_omega(omega) -> np.ndarray:
+    """``omega`` as a 1-D float array, refused unless every entry is finite and > 0."""
+    omega = np.atleast_1d(np.asarray(omega, float))
+    if omega.ndim != 1:
+        raise ValueError(f"omega: has shape {omega.shape}; need a 1-D list of frequencies")
+    bad = ~(np.isfinite(omega) & (omega > 0))
+    if bad.any():
+        raise ValueError(f"omega = {float(omega[bad][0])!r} (entry {np.flatnonzero(bad)[0]}): "
+                         "frequencies must be finite and > 0 rad/s")
+    return omega
+
+
 def transfer_function(model: Model, omega) -> TransferFunction:
     """H_n(w) for every BM point at the angular frequencies ``omega`` (rad/s, > 0)."""
-    omega = np.atleast_1d(np.asarray(omega, float))
-    if np.any(omega <= 0) or not np.all(np.isfinite(omega)):
-        raise ValueError("omega: frequencies must be finite and > 0 rad/s")
+    omega = _positive_omega(omega)
     h = np.empty((omega.size, model.x.size), complex)
     ow = np.empty(omega.size, complex)
     frequency_kernels.transfer(omega, freq_args(model), h, ow)
@@ -56,15 +66,26 @@ def tone_response(model: Model, freq_hz: float, level_db_spl: float = 0.0) -> To
                         level_db_spl)
 
 
-def stability_criterion(model: Model, n_grid: int = 2000):
+CRITERION_POINTS = ("all", "apex")
+
+
+def stability_criterion(model: Model, n_grid: int = 2000, *, at: str = "all"):
     """Analytic criterion for extended modes, per BM point: unstable where
-    Im Z(x, w) < 0 for some 0 < w < w_res(x). Returns (unstable (n_bm,) bool,
-    w_worst (n_bm,) rad/s: the w of most negative Im Z, NaN where stable)."""
+    Im Z(x, w) < 0 for some 0 < w < w_res(x), sampled at w = (k / n_grid) w_res(x),
+    k = 1 .. n_grid - 1. Returns (unstable bool, w_worst rad/s: the w of most negative
+    Im Z, NaN where stable), of shape (n_bm,) for ``at = "all"`` and (1,) for
+    ``at = "apex"``, the apex-most BM point x_{N-1} = L - dx alone (the point x = L is
+    the helicotrema, p = 0, with no BM element; the same point sets ``w_res_last``)."""
+    if at not in CRITERION_POINTS:
+        raise ValueError(f"stability_criterion: at = {at!r}; allowed: "
+                         f"{', '.join(map(repr, CRITERION_POINTS))}")
     u = np.linspace(0, 1, n_grid + 1)[1:-1]
     w = u[:, None] * model.w_res[None, :]
     im = model.impedance_at(w).imag
+    if at == "apex":
+        w, im = w[:, -1:], im[:, -1:]
     unstable = (im < 0).any(axis=0)
-    worst = w[np.argmin(im, axis=0), np.arange(model.x.size)]
+    worst = w[np.argmin(im, axis=0), np.arange(w.shape[1])]
     return unstable, np.where(unstable, worst, np.nan)
 
 
@@ -77,11 +98,27 @@ class MeanSquare(NamedTuple):
     panels: tuple          # final quadrature panels (a, b, w_max), for mean_square_jvp
 
 
+def _relative_friction(model: Model, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Xi_net = Im Z / (xi w) (1) of impedances z (1/s^2) at the frequencies w (rad/s),
+    z and w broadcast against the BM points on their last axis."""
+    return z.imag / (model.xi * w)
+
+
+def net_friction_map(model: Model, omega) -> np.ndarray:
+    """Xi_net(x_n, w) = Im Z(x_n, w) / (xi(x_n) w) (1, signed), shape (len(omega), n_bm):
+    the net friction (passive friction plus the hair cells' contribution) relative to
+    the passive friction xi(x_n), at the BM points x_n = ``model.x`` and the angular
+    frequencies ``omega`` (rad/s, finite, > 0). 1 where C = 0; < 0 where the place pumps
+    energy in at w. Times ``model.xi`` it is the net friction per unit mass (1/s)."""
+    omega = _positive_omega(omega)
+    return _relative_friction(model, model.impedance(omega), omega[:, None])
+
+
 def resonance_net_friction(model: Model) -> np.ndarray:
-    """u_n = Xi_net(x_n, w_res(x_n)) = Im Z / (xi_n w_res) (1, signed): the local net
-    friction at resonance, 1 when passive, 1 - f under C_100f."""
-    z = model.impedance_at(model.w_res[None, :])[0]
-    return z.imag / (model.xi * model.w_res)
+    """u_n = Xi_net(x_n, w_res(x_n)) (1, signed): the local net friction at resonance,
+    1 when passive, 1 - f under C_100f."""
+    w = model.w_res[None, :]
+    return _relative_friction(model, model.impedance_at(w), w)[0]
 
 
 def local_half_width(model: Model) -> np.ndarray:
