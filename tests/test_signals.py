@@ -39,6 +39,19 @@ def test_an_early_sigint_leaves_no_traceback(tmp_path, delay_s):
     assert not list(tmp_path.glob(".*.tmp")), "a temporary file was left behind"
 
 
+@pytest.fixture(scope="module")
+def compiled(tmp_path_factory):
+    """The kernels of the LARGE runs compiled once (a small run of the same states and
+    kernel path), so that the timings below measure stepping, not numba's compiler."""
+    out = tmp_path_factory.mktemp("warm") / "w.h5"
+    p = subprocess.run(CLI + ["run", WHITE, "--quiet", "--out", str(out), *LARGE,
+                              "--set", "model.N=30",
+                              "--set", "simulation.ensemble=16", "--set",
+                              "simulation.duration=0.6"], capture_output=True, text=True,
+                       env=_env(), timeout=600)
+    assert p.returncode == 0, p.stderr
+
+
 def _start_large(out: Path):
     p = subprocess.Popen(CLI + ["run", WHITE, "--out", str(out), *LARGE],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
@@ -52,7 +65,7 @@ def _start_large(out: Path):
     return p
 
 
-def test_sigterm_stops_a_large_ensemble_within_seconds(tmp_path):
+def test_sigterm_stops_a_large_ensemble_within_seconds(tmp_path, compiled):
     from timesim.timedomain.run import info
 
     out = tmp_path / "big.h5"
@@ -68,7 +81,7 @@ def test_sigterm_stops_a_large_ensemble_within_seconds(tmp_path):
     assert d["status"] == "interrupted" and "SIGTERM" in d["message"]
 
 
-def test_a_second_sigint_gives_up_without_a_traceback(tmp_path):
+def test_a_second_sigint_gives_up_without_a_traceback(tmp_path, compiled):
     from timesim.timedomain.run import info
 
     out = tmp_path / "big.h5"

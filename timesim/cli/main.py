@@ -21,6 +21,7 @@ from pathlib import Path
 
 import timesim.cli.format as fmt
 from timesim.commands.outcome import CommandError
+from timesim.timedomain.progress import Interrupted, raise_interrupted
 
 SWEEP_PASSTHROUGH = ("fast", "vectors", "tol", "freq", "level")
 RESULT_COMMANDS = ("modes", "spectrum", "tune", "tone")   # they write a result file (--out)
@@ -314,33 +315,38 @@ def _warning(message, category, filename, lineno, file=None, line=None) -> str:
     return f"timesim: warning: {message}\n"
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM outside the run loop (which handles it itself)."""
-
-
-def _terminate(signum, frame):
-    raise Terminated
-
-
 def main(argv=None) -> int:
     """Run one command line; print its table or JSON; return the exit status.
 
     SIGINT (KeyboardInterrupt) and SIGTERM stop the command with one line and status
     130 or 143; a time-domain run keeps its last checkpoint (``timesim resume``)."""
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    for s, h in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, _terminate)):
+    for s in old:
         if old[s] is not signal.SIG_IGN:           # an ignored signal stays ignored
-            signal.signal(s, h)
+            signal.signal(s, raise_interrupted)
+    old_hook = sys.unraisablehook
+    sys.unraisablehook = _redeliver_interrupts
     try:
         return _main(argv)
     except KeyboardInterrupt as e:
-        signum = signal.SIGTERM if isinstance(e, Terminated) else signal.SIGINT
+        signum = getattr(e, "signum", signal.SIGINT)
         print(f"timesim: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
         return 128 + signum
     finally:
+        sys.unraisablehook = old_hook
         for s, h in old.items():
             if h is not None:
                 signal.signal(s, h)
+
+
+def _redeliver_interrupts(unraisable):
+    """An interrupt raised inside a callback whose exceptions Python ignores (a weakref
+    or __del__ during garbage collection) would be lost: send the signal again, to be
+    handled in the main flow."""
+    if isinstance(unraisable.exc_value, Interrupted):
+        os.kill(os.getpid(), unraisable.exc_value.signum)
+    else:
+        sys.__unraisablehook__(unraisable)
 
 
 def _main(argv) -> int:

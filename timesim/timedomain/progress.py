@@ -113,6 +113,21 @@ class CountProgress:
               file=sys.stderr, flush=True)
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM (``signum``) raised as an exception. A subclass, because CPython
+    re-kills itself with SIGINT at exit when a bare KeyboardInterrupt has passed through
+    certain C frames, even if it was caught later."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def raise_interrupted(signum, frame):
+    """Signal handler raising :class:`Interrupted`."""
+    raise Interrupted(signum)
+
+
 @contextmanager
 def stop_on_signals(flag: list):
     """SIGINT/SIGTERM set flag[0] = signum instead of raising (main thread only)."""
@@ -123,7 +138,7 @@ def stop_on_signals(flag: list):
 
     def handler(signum, frame):
         if flag[0]:                     # second signal: give up waiting for the chunk
-            raise KeyboardInterrupt
+            raise Interrupted(signum)
         flag[0] = signum
 
     for s in (signal.SIGINT, signal.SIGTERM):
