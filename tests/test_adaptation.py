@@ -40,26 +40,47 @@ def silent_run(m, spec, n_steps, dt=1e-5, h0=1e-8, M=1):
     return ad, st
 
 
-@pytest.mark.parametrize("scaled", [True, False])
-def test_rule_with_zero_height_matches_its_closed_form(scaled):
-    """h = 0: m_k = m_0 (1 - a)^k = h0^2 exp(-k dt/tau_avg) exactly, and
-    C_k = sum_j rate dt (1 - m_j/h0^2). The sum is checked to rounding (1e-12); the
-    continuous solution C(t) = rate (t - tau_avg (1 - exp(-t/tau_avg))) within the
-    forward-Euler error dt/tau_avg relative (documented in adaptation.py)."""
+@pytest.mark.parametrize("scaled, K", [(True, 1), (False, 1), (True, 5)])
+def test_rule_with_zero_height_matches_its_closed_form(scaled, K):
+    """h = 0: m_k = m_0 (1 - a)^k = h0^2 exp(-k dt/tau_avg) exactly, and with C updated
+    after every K-th step C = sum over the updates j K of rate K dt (1 - m_{jK}/h0^2).
+    The sum is checked to rounding (1e-12); the continuous solution
+    C(t) = rate (t - tau_avg (1 - exp(-t/tau_avg))) within K dt/tau_avg relative: the
+    right Riemann sum of the increasing 1 - m/h0^2 over steps of K dt exceeds the
+    integral by at most K dt (1 - exp(-t/tau_avg)), 2.3 K dt/tau_avg of it here."""
     dt, n, tau_avg, tau_a = 1e-5, 3000, 0.01, 5.0
     m = model()
     spec = AdaptationSpec(enabled=True, tau_a=tau_a, tau_avg=tau_avg, scaled=scaled,
-                          clamp=None)          # the rule alone (unscaled: C passes C_100 at the apex)
+                          clamp=None, update_every=K)   # the rule alone (unscaled: C passes C_100 at the apex)
     ad, st = silent_run(m, spec, n, dt)
+    assert ad.update_steps(dt) == K
     k = np.arange(1, n + 1)
     decay = np.exp(-k * dt / tau_avg)
     assert np.allclose(st.msq[:, 0], 1e-16 * decay[-1], rtol=1e-10)
     rate = (cancelling_scale(m) if scaled else np.ones(m.x.size)) / tau_a
-    C_sum = rate * dt * (1 - decay).sum()
+    C_sum = rate * K * dt * (1 - decay[K - 1::K]).sum()
     assert np.allclose(st.C[:, 0], C_sum, rtol=1e-12)
     t = n * dt
     C_cont = rate * (t - tau_avg * (1 - math.exp(-t / tau_avg)))
-    assert np.abs(st.C[:, 0] / C_cont - 1).max() < dt / tau_avg
+    assert np.abs(st.C[:, 0] / C_cont - 1).max() < K * dt / tau_avg
+
+
+def test_update_interval_auto_and_validation():
+    """"auto": K = floor(0.01 min(tau_avg, U_MIN_ONLINE tau_a) / dt), at least 1 (10 at
+    the defaults and dt = 10 us); any other value is refused by name."""
+    m = model()
+    h0 = np.full(m.x.size, 1e-8)
+    assert design_adaptation(m, AdaptationSpec(enabled=True), h0=h0).update_steps(1e-5) == 10
+    fast = design_adaptation(m, AdaptationSpec(enabled=True, tau_a=1e-3), h0=h0)
+    assert fast.update_steps(1e-5) == 1
+    assert design_adaptation(m, AdaptationSpec(enabled=True, tau_a=100.0, tau_avg=0.05),
+                             h0=h0).update_steps(1e-5) == 50
+    for bad in (0, -3, 2.5, "every", True):
+        with pytest.raises(ValueError, match="update_every"):
+            AdaptationSpec(enabled=True, update_every=bad)
+    with pytest.raises(ValueError, match="update_every"):
+        load_config(text="[adaptation]\nenabled = true\nupdate_every = 0\n")
+    assert load_config(text="[adaptation]\nupdate_every = 1\n").adaptation.update_every == 1
 
 
 def test_clamp_freeze_inactive_and_m_init():

@@ -370,8 +370,11 @@ class AdaptationSpec:
     what targets need (the isolated law <h^2> ~ 1/u puts 10x the passive RMS at
     u ~ 0.01); 4 is the spectral self-tuning's bound, so both rules share one range.
     ``[-inf, inf]`` removes the clamp. A run refuses an initial C outside the clamp,
-    and ``timesim info`` reports how many points sit at it. Rule, discretisation and
-    the choice of tau_a: docs/numerics.md (10. Online adaptation).
+    and ``timesim info`` reports how many points sit at it. ``update_every`` = K: C is
+    updated (forward Euler of step K dt) after every K-th step, m after every step;
+    "auto" takes K = floor(0.01 min(tau_avg, U_MIN_ONLINE tau_a) / dt) (at least 1), 1
+    updates C every step. Rule, discretisation, the error of K > 1 and the choice of
+    tau_a: docs/numerics.md (10. Online adaptation).
     """
 
     enabled: bool = False
@@ -384,6 +387,7 @@ class AdaptationSpec:
     clamp: tuple[float, float] | None = (1.0 - U_MAX, 1.0 - U_MIN_ONLINE)  # [lo, hi] of C/C_100(x)
     clamp_abs: tuple[float, float] | None = None  # [lo, hi] of C
     m_init: str = "target"       # initial m: "target" (h0^2: no initial push) | "zero"
+    update_every: int | str = "auto"  # steps between updates of C: "auto" | integer >= 1
 
     def __post_init__(self):
         c = "AdaptationSpec"
@@ -402,6 +406,8 @@ class AdaptationSpec:
         object.__setattr__(self, "clamp", check_interval(c, "clamp", self.clamp))
         object.__setattr__(self, "clamp_abs", check_interval(c, "clamp_abs", self.clamp_abs))
         check_choice(c, "m_init", self.m_init, ("target", "zero"))
+        if self.update_every != "auto":
+            check_integer(c, "update_every", self.update_every, 1)
         as_float(self, "target", "tau_a", "tau_avg", "freeze_after")
 
 

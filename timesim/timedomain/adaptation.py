@@ -8,10 +8,11 @@ Rule (``[adaptation]``), per BM point and ensemble member::
 with h0 = target x passive RMS (or the ``profile``, m), C_100 the activity that
 cancels all local friction at resonance, ``clamp`` bounds on C / C_100 (the default
 keeps u = 1 - C/C_100 in [U_MIN_ONLINE, U_MAX]), ``clamp_abs`` bounds on C, and C = 0
-in the inactive band. The stepper's kernel applies the update after every step (EMA of
-h^2, forward Euler in C). The discretisation, why it has no bias, and the averaging
-number that predicts where the rule holds its target: docs/numerics.md (section 10,
-online adaptation).
+in the inactive band. The stepper's kernel updates m after every step (EMA of h^2) and
+C after every K-th step (forward Euler of step K dt, ``[adaptation] update_every``;
+:meth:`Adaptation.update_steps`). The discretisation, why it has no bias, the error of
+K > 1, and the averaging number that predicts where the rule holds its target:
+docs/numerics.md (section 10, online adaptation).
 """
 from __future__ import annotations
 
@@ -22,7 +23,12 @@ import numpy as np
 
 from timesim.timedomain.step_kernels import AdaptCoeffs
 from timesim.model import Model
-from timesim.config.specs import AdaptationSpec
+from timesim.config.specs import U_MIN_ONLINE, AdaptationSpec
+
+# "auto" update interval: K dt = UPDATE_FRACTION x the shortest time of the loop, the
+# running mean's tau_avg or the restoring time u tau_a at the smallest net friction the
+# default clamp allows (docs/numerics.md, 10. Online adaptation)
+UPDATE_FRACTION = 0.01
 
 
 def cancelling_scale(model: Model) -> np.ndarray:
@@ -57,11 +63,25 @@ class Adaptation:
     lo: np.ndarray      # 1, lower clamp of C
     hi: np.ndarray      # 1, upper clamp of C
 
-    def coeffs(self, dt: float, *, frozen: bool = False) -> AdaptCoeffs:
-        """Kernel coefficients for step ``dt``; ``frozen``: m tracked, C held."""
+    def update_steps(self, dt: float) -> int:
+        """K, steps between updates of C at step ``dt`` (s): ``update_every``, or for
+        "auto" floor(UPDATE_FRACTION min(tau_avg, U_MIN_ONLINE tau_a) / dt), at least 1."""
+        k = self.spec.update_every
+        if k != "auto":
+            return int(k)
+        shortest = min(self.spec.tau_avg, U_MIN_ONLINE * self.spec.tau_a)
+        return max(1, int(UPDATE_FRACTION * shortest / dt))
+
+    def coeffs(self, dt: float, *, frozen: bool = False, every: int | None = None
+               ) -> AdaptCoeffs:
+        """Kernel coefficients for step ``dt``, C updated every ``every`` steps (default
+        :meth:`update_steps`) with the rate of K dt; ``frozen``: m tracked, C held."""
         a = -math.expm1(-dt / self.spec.tau_avg)
-        rate = np.zeros_like(self.rate) if frozen else dt * self.rate
-        return AdaptCoeffs(a, rate, 1.0 / self.h0 ** 2, self.lo, self.hi)
+        K = self.update_steps(dt) if every is None else int(every)
+        if frozen:
+            return AdaptCoeffs(a, np.zeros_like(self.rate), 1.0 / self.h0 ** 2, self.lo,
+                               self.hi, 0)
+        return AdaptCoeffs(a, (K * dt) * self.rate, 1.0 / self.h0 ** 2, self.lo, self.hi, K)
 
     def initial_msq(self, n_members: int) -> np.ndarray:
         """(N-1, M) m^2: h0^2 (``m_init = "target"``) or 0 (``"zero"``)."""

@@ -62,6 +62,7 @@ class RunPlan:
     Schedule in global steps (stored in the run file's attributes, so a resumed run
     keeps it): ``n_end``, ``n_burn``, ``n_batch``, ``n_rec`` (record interval),
     ``n_ckpt``, ``chunk`` (steps per kernel call at most), ``n_freeze`` (None: never).
+    ``n_update``: steps between updates of C (adaptation only).
     ``threshold`` (m): |h| counted as blow-up; ``passive`` (m, (n_bm,)): passive RMS
     height for the configured noise, or None; ``trace_idx``: BM indices n - 1 of the
     traces, or None.
@@ -103,7 +104,11 @@ class RunPlan:
         self.threshold = float(stored["threshold"]) if "threshold" in stored \
             else self._threshold()
         if self.adapt is not None:
-            self.ad_on = self.adapt.coeffs(dt)
+            # a run file keeps its K; one written before the key existed updated C every step
+            self.n_update = int(attrs["adapt_update_steps"]) if attrs and \
+                "adapt_update_steps" in attrs else \
+                (1 if attrs else self.adapt.update_steps(dt))
+            self.ad_on = self.adapt.coeffs(dt, every=self.n_update)
             self.ad_off = self.adapt.coeffs(dt, frozen=True)
 
     # ------------------------------------------------------------------ design helpers
@@ -254,4 +259,5 @@ class RunPlan:
                 "checkpoint_steps": self.n_ckpt, "chunk_steps": self.chunk,
                 "input_type": c.input.type, "noise_color": c.noise.color,
                 "adaptation": bool(self.adapt is not None),
-                "threshold_m": self.threshold}
+                "threshold_m": self.threshold} | \
+            ({"adapt_update_steps": self.n_update} if self.adapt is not None else {})

@@ -11,21 +11,27 @@ the length of a tuple of zeros (``shape_token(S)``), i.e. through the argument *
 each state size compiles once (cached) with fully unrolled loops.
 
 Members are stepped one at a time over the whole call, each on a contiguous copy of its
-state (:func:`_member`), and spread over numba threads by :func:`run_steps_parallel`.
-With C fixed over the call (no adaptation) the midpoint system is factored once per
-member (:func:`_factor`): what remains on the per-step recurrences is a
-multiply-subtract per point, no division.
+state (:func:`_member`), and spread over numba threads by :func:`run_steps_parallel`;
+:mod:`timesim.timedomain.lockstep` steps many members together instead. C is piecewise
+constant in time: the midpoint system is factored (:func:`_factor`) at the start of a
+call and after every update of C, so the per-step recurrences carry a multiply-subtract
+per point and no division.
 
 Online adaptation (optional, :class:`AdaptCoeffs`): after each step, for every BM point
 i and member m, with h the new displacement::
 
-    msq[i, m] += a (h^2 - msq[i, m])                       (EMA of h^2)
+    msq[i, m] += a (h^2 - msq[i, m])                       (EMA of h^2, every step)
+
+and after steps whose global index is a multiple of ``every`` (K)::
+
     C[i, m] = clip(C[i, m] + rate[i] (1 - msq[i, m] inv_h0sq[i]), lo[i], hi[i])
 
-in a separate pass over the points after the back substitution (stores to C inside the
-sweep, or reading the arrays through the tuple per point, make the step 2-3x slower),
-so the next step already uses the new C. With ``ad = None`` those branches are pruned at
-compile time and the kernel is the plain (factored) stepper.
+followed by a re-factorisation, so the next step uses the new C (``rate`` = K dt S /
+tau_a: forward Euler of step K dt; K = 1 is the every-step rule; ``every`` = 0 holds C,
+the frozen phase, which keeps the factors of the call's start). The EMA runs inside the
+back substitution, where h is formed; the update of C and the factorisation are
+separate passes over the points. With ``ad = None`` those branches are pruned at
+compile time and the kernel is the plain factored stepper.
 """
 from __future__ import annotations
 
@@ -66,6 +72,7 @@ class StepCoeffs(NamedTuple):
     lower: np.ndarray  # (N,)      F_{n,n-1} (lower[0] = 0)
     upper: np.ndarray  # (N,)      F_{n,n+1} (upper[N-1] = 0: p_N = 0)
     inj: np.ndarray    # (N,)      pressure added per unit input (G_me at point 0, else 0)
+    packed: np.ndarray  # the above per point in one flat array, for lockstep.py (pack)
     ih: int            # local index of the displacement (h_n, d_ow) in a point's state
 
 
@@ -73,10 +80,18 @@ class AdaptCoeffs(NamedTuple):
     """Per-step coefficients of the online update of C (see the module doc)."""
 
     a: float              # 1, EMA weight per step, 1 - exp(-dt / tau_avg)
-    rate: np.ndarray      # (N-1,) 1, dt dC/dt per unit of (1 - m/h0^2); 0 = frozen
+    rate: np.ndarray      # (N-1,) 1, K dt dC/dt per unit of (1 - m/h0^2): change per update
     inv_h0sq: np.ndarray  # (N-1,) 1/m^2, 1 / h0^2
     lo: np.ndarray        # (N-1,) 1, lower clamp of C (-inf: none)
     hi: np.ndarray        # (N-1,) 1, upper clamp of C (+inf: none)
+    every: int = 1        # K: C updated after global steps k with k % K == 0; 0 = C held
+    step0: int = 0        # global index of the step before the call's first step
+
+
+@jit
+def update_due(ad, it):
+    """True if C is updated after step ``it`` (0-based) of the call."""
+    return ad.every > 0 and (ad.step0 + it + 1) % ad.every == 0
 
 
 def shape_token(S: int) -> tuple:
@@ -85,39 +100,15 @@ def shape_token(S: int) -> tuple:
 
 
 @jit
-def _adapt_pass(a, rate, inv_h0sq, lo, hi, msq, C, X, ih):
-    """EMA of h^2 and Euler step of C at every BM point and member (after a step).
-    Flat array arguments: reading them through the AdaptCoeffs tuple inside the loop
-    costs ~25 ns per point (reference counting), this ~4 ns."""
-    N, _, M = X.shape
-    for n in range(1, N):
-        i = n - 1
-        for m in range(M):
-            hn = X[n, ih, m]
-            mm = msq[i, m] + a * (hn * hn - msq[i, m])
-            msq[i, m] = mm
-            c = C[i, m] + rate[i] * (1.0 - mm * inv_h0sq[i])
-            if c < lo[i]:
-                c = lo[i]
-            elif c > hi[i]:
-                c = hi[i]
-            C[i, m] = c
-
-
-@jit
-def _setup(co, X, C, u, n, m, S):
-    """Row n of the midpoint system for member m: (rhs, diagonal, k.z, eps)."""
-    kx = 0.0
-    lx = 0.0
-    for j in range(S):
-        x = X[n, j, m]
-        kx += co.k[n, j] * x
-        lx += co.ell[n, j] * x
-    c = C[n - 1, m] if n > 0 else 0.0
-    e = c / (1.0 - co.hbeta[n] * c)
-    dg = e * co.g0[n] * co.k0s[n]
-    rhs = lx + e * co.g0[n] * kx + (co.gam[n] + dg) * co.inj[n] * u
-    return rhs, co.diag[n] - dg, kx, e
+def _c_pass(rate, inv_h0sq, lo, hi, msq, C):
+    """Euler update of C (N-1, 1) from the running mean square msq (N-1, 1), clipped."""
+    for i in range(C.shape[0]):
+        c = C[i, 0] + rate[i] * (1.0 - msq[i, 0] * inv_h0sq[i])
+        if c < lo[i]:
+            c = lo[i]
+        elif c > hi[i]:
+            c = hi[i]
+        C[i, 0] = c
 
 
 @jit
@@ -135,11 +126,11 @@ def _update(co, X, xs, n, m, pi, w, S):
 
 @jit
 def _factor(co, C, eps, eg0, gd, inv, cp):
-    """For a C (N-1, 1) fixed over the call: per point n the Sherman-Morrison factor
+    """For the C (N-1, 1) of the coming steps: per point n the Sherman-Morrison factor
     eps, eps g0, gam + dg (the pressure gain), and the Thomas forward factors inv (the
-    reciprocal pivot) and cp of the midpoint system, i.e. its LU factorisation. The
-    arithmetic is that of :func:`_member`'s per-step pivots (same operations, same order), so
-    factoring once is bit-identical to re-factoring every step."""
+    reciprocal pivot) and cp of the midpoint system, i.e. its LU factorisation. The same
+    operations in the same order as the lockstep kernel's factorisation, so both give
+    the same bits."""
     cpp = 0.0
     for n in range(inv.size):
         c = C[n - 1, 0] if n > 0 else 0.0
@@ -170,9 +161,9 @@ def _local(co, X, n, S):
 def _member(co, X, C, u, rec, token, ad, msq, m):
     """Advance member m over all ``u.shape[0]`` steps (arguments of :func:`run_steps`),
     on a contiguous copy of its state with its own scratch rows, so the recurrences
-    stay in registers and addresses carry no member stride. C fixed (``ad`` None):
-    the midpoint system is factored once (:func:`_factor`), leaving no division on
-    the recurrence; with ``ad`` the pivots are recomputed every step from the new C."""
+    stay in registers and addresses carry no member stride. The midpoint system is
+    factored (:func:`_factor`) at the start and after every update of C, leaving no
+    division on the recurrence."""
     S = len(token)
     N = X.shape[0]
     h2, trace, rec_row, rec_pts = rec
@@ -187,26 +178,17 @@ def _member(co, X, C, u, rec, token, ad, msq, m):
     X1 = X[:, :, m:m + 1].copy()
     C1 = C[:, m:m + 1].copy()
     h21 = h2[:, m:m + 1].copy()
-    if ad is None:
-        _factor(co, C1, eps, eg0, gd, inv, cp)
-    else:
+    _factor(co, C1, eps, eg0, gd, inv, cp)
+    if ad is not None:
         msq1 = msq[:, m:m + 1].copy()
+        a = ad.a
     for it in range(u.shape[0]):
         ui = u[it, m]
-        cpp = 0.0
         dpp = 0.0
         for n in range(N):
-            if ad is None:
-                kx, lx = _local(co, X1, n, S)
-                rhs = lx + eg0[n] * kx + gd[n] * co.inj[n] * ui
-                dpp = (rhs - co.lower[n] * dpp) * inv[n]
-            else:
-                rhs, d, kx, e = _setup(co, X1, C1, ui, n, 0, S)
-                iv = 1.0 / (d - co.lower[n] * cpp)
-                cpp = co.upper[n] * iv
-                dpp = (rhs - co.lower[n] * dpp) * iv
-                cp[n] = cpp
-                eps[n] = e
+            kx, lx = _local(co, X1, n, S)
+            rhs = lx + eg0[n] * kx + gd[n] * co.inj[n] * ui
+            dpp = (rhs - co.lower[n] * dpp) * inv[n]
             dp[n] = dpp
             kap[n] = kx
         p = 0.0
@@ -217,8 +199,12 @@ def _member(co, X, C, u, rec, token, ad, msq, m):
             hn = _update(co, X1, xs, n, 0, pi, w, S)
             if n > 0:
                 h21[n - 1, 0] += hn * hn
-        if ad is not None:      # separate pass: keeps the stores to C out of the sweep
-            _adapt_pass(ad.a, ad.rate, ad.inv_h0sq, ad.lo, ad.hi, msq1, C1, X1, co.ih)
+                if ad is not None:
+                    mq = msq1[n - 1, 0]
+                    msq1[n - 1, 0] = mq + a * (hn * hn - mq)
+        if ad is not None and update_due(ad, it):
+            _c_pass(ad.rate, ad.inv_h0sq, ad.lo, ad.hi, msq1, C1)
+            _factor(co, C1, eps, eg0, gd, inv, cp)
         r = rec_row[it]
         if r >= 0:
             for j in range(rec_pts.size):
@@ -238,8 +224,9 @@ def run_steps(co, X, C, u, rec, token, ad, msq):
     ``u`` (n_steps, M): step-mean ear-canal pressure (Pa) of each step.
     ``rec``: the :class:`Recording` (h^2 sums, trace rows). ``token`` =
     shape_token(X.shape[1]).
-    ``ad``: :class:`AdaptCoeffs` or None; with it, ``msq`` (N-1, M) and ``C`` are
-    updated after every step (without it ``msq`` is not touched).
+    ``ad``: :class:`AdaptCoeffs` or None; with it, ``msq`` (N-1, M) is updated after
+    every step and ``C`` after the steps :func:`update_due` names (without it ``msq``
+    is not touched).
     """
     for m in range(X.shape[2]):
         _member(co, X, C, u, rec, token, ad, msq, m)

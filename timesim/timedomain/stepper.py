@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from timesim.timedomain.lockstep import LANES, pack, run_lockstep, run_lockstep_parallel
 from timesim.timedomain.step_kernels import (AdaptCoeffs, Recording, StepCoeffs, run_steps,
                                              run_steps_parallel, shape_token)
 from timesim.model import Model
@@ -53,6 +54,12 @@ DEFAULT_DT = 1e-5
 # of 2000 one-step calls, N = 12, M = 2: 23 s on 2 threads, 0.7 s on one; load
 # average 4-10); this much work takes ~13 ms on one thread at ~13 ns per segment-step
 PARALLEL_MIN_WORK = 1_000_000
+
+# ensemble size from which run_segment steps the members in lockstep (lockstep.py, blocks
+# of LANES members) instead of one at a time: a block costs about as much as LANES / 2.5
+# single members (N = 1000, one core: per member 36 ns at M = 2, 17 at 3, 9 at 6 against
+# 18-25 ns one at a time; load ~6), so from M = 4 on it is faster
+LOCKSTEP_MIN_MEMBERS = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,7 +190,8 @@ def design_stepper(model: Model, dt: float = DEFAULT_DT) -> StepperCoeffs:
         g2=np.ascontiguousarray(2 * h * g), g0=np.ascontiguousarray(g[:, 0]),
         k=np.ascontiguousarray(k), k0s=np.ascontiguousarray(h * k[:, 0] * sig_inv),
         hbeta=h * beta, diag=diag, lower=lower, upper=upper,
-        inj=np.ascontiguousarray(inj), ih=1)
+        inj=np.ascontiguousarray(inj), packed=np.empty(0), ih=1)
+    kc = kc._replace(packed=pack(kc))
     for arr in kc[:-1]:
         arr.setflags(write=False)
     co = StepperCoeffs(model, dt, kc)
@@ -312,13 +320,16 @@ def _trace_points(co: StepperCoeffs, points) -> np.ndarray:
 
 
 def kernel_threads(threads: int, n_members: int) -> int:
-    """Threads :func:`run_segment` uses: min(threads, M, numba.get_num_threads()), the
-    last being NUMBA_NUM_THREADS (default: the core count) unless lowered at run time."""
+    """Threads :func:`run_segment` uses: min(threads, parallel units, numba.get_num_threads()),
+    the last being NUMBA_NUM_THREADS (default: the core count) unless lowered at run time.
+    A parallel unit is a member, or with lockstep stepping (M >= LOCKSTEP_MIN_MEMBERS) a
+    block of LANES members."""
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
         raise ValueError(f"threads = {threads!r}: must be an integer >= 1")
     import numba
 
-    return max(1, min(int(threads), int(n_members), numba.get_num_threads()))
+    units = -(-n_members // LANES) if n_members >= LOCKSTEP_MIN_MEMBERS else n_members
+    return max(1, min(int(threads), int(units), numba.get_num_threads()))
 
 
 def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
@@ -336,14 +347,18 @@ def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
     default all), so ``Outputs.trace`` is (n_rec, len(trace_points), M).
     Successive calls continue bit-identically to one long call.
 
-    ``threads`` > 1 spreads the members over :func:`kernel_threads` numba threads
-    (NUMBA_NUM_THREADS caps it; one member gets one thread) when the call has at least
-    ``PARALLEL_MIN_WORK`` segment-steps; the result is bit-identical to ``threads = 1``.
+    Kernel: members one at a time (:mod:`~timesim.timedomain.step_kernels`) for
+    M < LOCKSTEP_MIN_MEMBERS, else in lockstep blocks of LANES members
+    (:mod:`~timesim.timedomain.lockstep`); both give the same bits. ``threads`` > 1
+    spreads the members, or the blocks, over :func:`kernel_threads` numba threads
+    (NUMBA_NUM_THREADS caps it) when the call has at least ``PARALLEL_MIN_WORK``
+    segment-steps; the result is bit-identical to ``threads = 1``.
 
     ``adapt`` (:class:`~timesim.timedomain.step_kernels.AdaptCoeffs`, see
-    :mod:`timesim.timedomain.adaptation`):
-    after every step, update ``state.msq`` (required, (N-1, M)) and ``C`` by the
-    online rule of :mod:`timesim.timedomain.step_kernels`; the new state carries both.
+    :mod:`timesim.timedomain.adaptation`): after every step update ``state.msq``
+    (required, (N-1, M)), and ``C`` after the steps whose global index is a multiple
+    of ``adapt.every``, by the online rule of :mod:`timesim.timedomain.step_kernels`;
+    the new state carries both.
     """
     M = state.n_members
     u = _step_input(co, M, noise, pressure, n_steps)
@@ -369,13 +384,19 @@ def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
         if msq is None or np.shape(msq) != C.shape:
             raise ValueError(f"run_segment(adapt=...): State.msq has shape {np.shape(msq)}: "
                              f"need {C.shape}")
+        every = adapt.every
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 0:
+            raise ValueError(f"AdaptCoeffs.every = {every!r}: must be an integer >= 0")
         C = np.array(C, np.float64, order="C")              # updated in place: own copy
         msq = np.array(msq, np.float64, order="C")
-        adapt = AdaptCoeffs(float(adapt.a), *(_kernel_array(a) for a in adapt[1:]))
+        adapt = AdaptCoeffs(float(adapt.a), *(_kernel_array(a) for a in adapt[1:5]),
+                            int(every), int(k0))
     else:
         msq = np.empty((0, M))                              # not touched without adapt
     args = (co.kernel, X, C, u, Recording(h2, trace, rec_row, pts),
             shape_token(co.per_point), adapt, msq)
+    serial, parallel = (run_lockstep, run_lockstep_parallel) \
+        if M >= LOCKSTEP_MIN_MEMBERS else (run_steps, run_steps_parallel)
     n_threads = kernel_threads(threads, M)
     if n_threads > 1 and n * co.n_points * M >= PARALLEL_MIN_WORK:
         import numba
@@ -383,11 +404,11 @@ def run_segment(co: StepperCoeffs, state: State, *, noise=None, pressure=None,
         before = numba.get_num_threads()
         numba.set_num_threads(n_threads)
         try:
-            run_steps_parallel(*args)
+            parallel(*args)
         finally:
             numba.set_num_threads(before)
     else:
-        run_steps(*args)
+        serial(*args)
     msq = msq if adapt is not None else state.msq
     new = State(X, C, h2, state.n_sum + n, k0 + n, msq)
     return new, Outputs(trace, rec, bool(np.isfinite(X).all()))
