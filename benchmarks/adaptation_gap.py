@@ -12,6 +12,9 @@ and is averaged over its second half and over the members. Reported per setting:
 * ``h2 gap``: mean over x of <h^2>/h0^2 - 1 (the quantity the rule regulates), with the
   batch-means standard error of the mean over x.
 
+``--update-every`` sets [adaptation] update_every (steps between updates of C; default
+"auto"; a comma list runs each setting with each value).
+
     python benchmarks/adaptation_gap.py [--N 100] [--f 0.9] [--settings 1:0.1,4:0.4,...]
 
 Measured results: docs/benchmarks.md (Online adaptation vs the spectral fixed point).
@@ -27,6 +30,7 @@ from timesim.config.loader import load_config
 from timesim.solvers.freqdomain import mean_square_height
 from timesim.model import design
 from timesim.model.noise import noise_spectrum
+from timesim.timedomain.adaptation import design_adaptation
 from timesim.timedomain.run import run
 
 
@@ -41,6 +45,7 @@ def main():
     ap.add_argument("--periods", type=float, default=8.0, help="run length in units of tau_a")
     ap.add_argument("--settings", default="1:0.1,4:0.1,4:0.4,16:0.4,16:1.6",
                     help="comma list tau_a:tau_avg (s)")
+    ap.add_argument("--update-every", default="auto", help='comma list: "auto" or integers')
     ap.add_argument("--check-tune", action="store_true")
     args = ap.parse_args()
     head = f"[model]\nN = {args.N}\n[kernel]\n{args.kernel}\n"
@@ -57,23 +62,28 @@ def main():
         t = self_tune(design(tcfg), tcfg.tuning, noise_spectrum(tcfg.noise))
         print(f"self_tune from C = 0: {t.status}, max |C/C* - 1| = "
               f"{np.abs(t.model.C / Cs - 1).max():.2e}")
-    print(f"{'tau_a':>6} {'tau_avg':>7} {'model s':>8} {'wall s':>7} {'C gap mean':>11} "
-          f"{'C gap rms':>10} {'h2 gap mean':>12} {'+-':>7}")
-    for item in args.settings.split(","):
+    print(f"{'tau_a':>6} {'tau_avg':>7} {'K':>5} {'model s':>8} {'wall s':>7} "
+          f"{'C gap mean':>11} {'C gap rms':>10} {'h2 gap mean':>12} {'+-':>7}")
+    every = [v if v == "auto" else int(v) for v in args.update_every.split(",")]
+    for item, K in ((i, k) for i in args.settings.split(",") for k in every):
         tau_a, tau_avg = map(float, item.split(":"))
         dur = args.periods * tau_a
+        ktext = '"auto"' if K == "auto" else K
         text = (head + f"[adaptation]\nenabled = true\nprofile = {prof}\ntau_a = {tau_a}\n"
-                f"tau_avg = {tau_avg}\n[simulation]\ndt = {args.dt}\nduration = {dur}\n"
+                f"tau_avg = {tau_avg}\nupdate_every = {ktext}\n"
+                f"[simulation]\ndt = {args.dt}\nduration = {dur}\n"
                 f"burn_in = {dur / 2}\nensemble = {args.members}\n[output]\n"
                 f"record_every = {max(tau_avg / 2, args.dt)}\nbatch = {max(dur / 40, 0.5)}\n")
         t0 = time.perf_counter()
-        res = run(load_config(text=text), None, progress=False)
+        cfg = load_config(text=text)
+        res = run(cfg, None, progress=False)
+        k = design_adaptation(design(cfg), cfg.adaptation, h0=h0).update_steps(args.dt)
         wall = time.perf_counter() - t0
         late = res.series["adapt_t"] > dur / 2
         gap = res.series["C"][late].mean(axis=(0, 2)) / Cs - 1
         h2 = res.mean_square / h0 ** 2 - 1
         se = np.sqrt(np.mean((res.mean_square_stderr / h0 ** 2) ** 2) / h2.size)
-        print(f"{tau_a:6g} {tau_avg:7g} {dur:8g} {wall:7.1f} {gap.mean():+11.4f} "
+        print(f"{tau_a:6g} {tau_avg:7g} {k:5d} {dur:8g} {wall:7.1f} {gap.mean():+11.4f} "
               f"{np.sqrt(np.mean(gap ** 2)):10.4f} {h2.mean():+12.4f} {se:7.4f}")
 
 

@@ -11,8 +11,8 @@ this reports
   numba threads (``run_segment(threads=...)``: members spread over the threads),
   each case timed in alternation with the others (best of ``--repeat`` rounds of
   wall time), with the 2-thread / 1-thread ratio from the same rounds and the
-  load average before and after; the same with online adaptation (C changes
-  every step, so the kernel re-factors the midpoint system every step); and,
+  load average before and after; the same with online adaptation ([adaptation]
+  defaults: C updated, and the midpoint system re-factored, every K = 10 steps); and,
   for comparison, two independent single-threaded processes (spawned) running
   the best-M job at once;
 * recording: the loop with 10 traces recorded every step (selected inside the
@@ -30,7 +30,8 @@ this reports
   kernel rates, which set it, do not depend on N), and is capped by RK4's
   stability limit 2.785 / max |lambda|;
 * memory: the bytes of every array the stepper holds (coefficients, state,
-  the kernel's per-thread scratch), O(N M), and the peak of Python-side
+  the kernel's scratch: per thread one member's copy and rows, or for lockstep
+  (M >= LOCKSTEP_MIN_MEMBERS) the record array of all blocks), O(N M), and the peak of Python-side
   allocations of one ``run_segment`` call (tracemalloc).
 
 Timings are the best of ``--repeat`` runs of process CPU time for single-core
@@ -424,14 +425,20 @@ def time_rk4(model, dt, steps, repeat, M=1):
 # --------------------------------------------------------------------------- memory
 
 def memory(model, M, dt=DEFAULT_DT):
-    """Bytes of the stepper's arrays (coefficients, state, per-thread scratch) and the
+    """Bytes of the stepper's arrays (coefficients, state, kernel scratch) and the
     Python-side peak of one run_segment call."""
+    from timesim.timedomain.lockstep import LANES
+    from timesim.timedomain.stepper import LOCKSTEP_MIN_MEMBERS
+
     co = design_stepper(model, dt)
     coeff_bytes = sum(a.nbytes for a in co.kernel[:-1])
     st = init_state(co, n_members=M)
     state_bytes = st.X.nbytes + st.C.nbytes + st.h2_sum.nbytes
     N, S = model.N, co.per_point
-    scratch = (7 * N + N * S + 3 * (N - 1)) * 8   # per thread: 7 rows + one member's copy
+    if M >= LOCKSTEP_MIN_MEMBERS:     # record array: S + 9 fields per point and lane
+        scratch = -(-M // LANES) * LANES * (N + 2) * (S + 9) * 8
+    else:                             # per thread: 7 rows + one member's copy
+        scratch = (7 * N + N * S + 3 * (N - 1)) * 8
     W = white_noise(member_generators(0, M), 1000, SIGMA, dt)
     run_segment(co, st, noise=W)
     tracemalloc.start()
@@ -545,7 +552,8 @@ def main():
             print(f"memory M = {mm['M']}: coefficients {mm['coefficients_bytes'] / 1e6:.2f} MB, "
                   f"state {mm['state_bytes'] / 1e6:.3f} MB ({mm['bytes_per_point_member']:.0f} "
                   f"B per point and member) + kernel scratch "
-                  f"{mm['kernel_scratch_bytes'] / 1e6:.3f} MB per thread; Python-side "
+                  f"{mm['kernel_scratch_bytes'] / 1e6:.3f} MB (per thread below M = 4); "
+                  f"Python-side "
                   f"peak of run_segment {mm['run_segment_python_peak_bytes'] / 1e6:.3f} MB "
                   f"(includes its input block {mm['noise_block_bytes'] / 1e6:.3f} MB)")
     if args.json:
