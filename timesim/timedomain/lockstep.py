@@ -19,9 +19,11 @@ needs a run-time overlap check only between objects (record, coefficients, input
 scratch), few enough to vectorise; separate arrays per quantity exceed its limit
 of eight checks and stay scalar.
 
-W and S reach the kernels as the lengths of tuples of zeros (``shape_token``).
-Indices are unsigned (numba adds no negative-index wrap-around to them, which would
-hide the constant distances).
+S reaches the kernels as the length of a tuple of zeros (``shape_token``), W as that of
+the global tuple ``_LANES``; both are compile-time constants to numba. Indices are
+unsigned (numba adds no negative-index wrap-around to them, which would hide the
+constant distances). run_segment uses this kernel from M = LOCKSTEP_MIN_MEMBERS on
+(:mod:`timesim.timedomain.stepper`).
 """
 from __future__ import annotations
 
