@@ -198,13 +198,14 @@ class RunPlan:
     # ------------------------------------------------------------------ budget
     def memory_bytes(self) -> int:
         """Estimated peak bytes of the run: the design, the state and statistics twice
-        (a chunk's result is built beside its start), one chunk of input and traces, and
-        the writer's row buffer."""
+        (a chunk's result is built beside its start), the lockstep kernel's per-point
+        record, one chunk of input and traces, and the writer's row buffer."""
         from timesim.files.runfile import FLUSH_BYTES
         from timesim.model.family import design_memory
 
         n, s, M = self.co.n_points, self.co.per_point, self.M
-        per_member = 8 * (2 * n * s + 2 * 5 * (n - 1) + 3 * self.plan.n_filter + 3 * self.chunk)
+        per_member = 8 * (2 * n * s + 2 * 5 * (n - 1) + 13 * n      # 13: lockstep record
+                          + 3 * self.plan.n_filter + 3 * self.chunk)
         if self.trace_idx is not None:
             per_member += 2 * 8 * self.trace_idx.size * (self.chunk // self.n_rec + 1)
         return design_memory(self.cfg) + M * per_member + FLUSH_BYTES
