@@ -87,6 +87,7 @@ class RunPlan:
         self.threads = stepper_threads(sim)
         self.co = design_stepper(model, dt)
         self._stored = stored = stored or {}
+        self._attrs = attrs or {}
         self.plan = make_input(config.input, config.noise, dt, waveform=waveform,
                                table=stored.get("input_table"))
         self.trace_idx = self._trace_index(outp.traces)
@@ -119,9 +120,9 @@ class RunPlan:
             else self._threshold()
         if self.adapt is not None:
             # a run file keeps its K; one written before the key existed updated C every step
-            self.n_update = int(attrs["adapt_update_steps"]) if attrs and \
-                "adapt_update_steps" in attrs else \
-                (1 if attrs else self.adapt.update_steps(dt))
+            attrs = self._attrs
+            self.n_update = int(attrs["adapt_update_steps"]) if "adapt_update_steps" in attrs \
+                else (1 if attrs else self.adapt.update_steps(dt))
             self.ad_on = self.adapt.coeffs(dt, every=self.n_update)
             self.ad_off = self.adapt.coeffs(dt, frozen=True)
         return self
