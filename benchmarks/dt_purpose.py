@@ -109,7 +109,7 @@ def tone_case(dt, a):
     for f in a.tone_hz:
         text = (f'[model]\nN = {a.N}\n[kernel]\ntype = "zero_derivative"\nalpha1 = 1.0\n'
                 f'alpha2 = 2.0\n[activity]\ntype = "cancel"\nf = {a.tone_f}\n'
-                f'[input]\ntype = "tone"\nfreq_hz = {f}\nlevel_db_spl = 60\nramp_s = 0.005\n'
+                f'[input]\ntype = "tone"\nfreq_hz = {f}\nlevel_db_spl = 60\nramp_s = {a.tone_ramp!r}\n'
                 f'[simulation]\ndt = {dt!r}\nduration = {a.tone_duration!r}\n'
                 f'[checkpoint]\nevery = 1000.0\n')
         cfg = load_config(text=text)
@@ -170,9 +170,10 @@ def main(argv=None):
     p.add_argument("--burn-in", type=float, default=20.0, help="adapt: model s")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--tone-hz", type=float, nargs="+", default=[1000.0, 4000.0])
-    p.add_argument("--tone-f", type=float, default=0.9, help="tone: C_100f activity")
-    p.add_argument("--tone-duration", type=float, default=0.3)
-    p.add_argument("--tone-fit", type=float, default=0.02)
+    p.add_argument("--tone-f", type=float, default=0.5, help="tone: C_100f activity")
+    p.add_argument("--tone-ramp", type=float, default=0.02, help="tone: onset ramp, s")
+    p.add_argument("--tone-duration", type=float, default=0.6)
+    p.add_argument("--tone-fit", type=float, default=0.2)
     p.add_argument("--msq-N", type=int, default=400)
     p.add_argument("--msq-duration", type=float, default=40.0)
     p.add_argument("--cache", type=Path, default=Path("/tmp/td11_fixed_point.npz"))

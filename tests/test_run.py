@@ -275,3 +275,45 @@ def test_threads_setting_changes_no_number(monkeypatch, tmp_path):
     c = resume(half, until=0.01, progress=False)
     assert np.array_equal(c.state.X, a.state.X) and np.array_equal(c.C, a.C)
     assert np.array_equal(c.state.msq, a.state.msq)
+
+
+@pytest.mark.parametrize("kernel, color", [("zero_derivative", "white"),
+                                           ("zero_derivative", "pink"),
+                                           ("zero_derivative", "blue"),
+                                           ("exponential", "white")])
+def test_threshold_scale_is_the_largest_passive_rms(kernel, color):
+    """The automatic threshold's scale (one log-grid transfer sweep, no pole search) is
+    the largest spectral passive RMS height within 10 %: the threshold is 1e4 times it,
+    and a 10 % error moves the detection of an exponential blow-up by only
+    ln(1.1) / growth rate. The run's threshold is blowup_factor times that scale."""
+    from timesim.timedomain.plan import RunPlan, passive_response_scale
+
+    kern = ('[kernel]\ntype = "zero_derivative"\nalpha1 = 1.0\nalpha2 = 2.0\n'
+            if kernel == "zero_derivative" else '[kernel]\ntype = "exponential"\nalpha = 10.0\n')
+    cfg = load_config(text=f'[model]\nN = 200\n{kern}[activity]\ntype = "cancel"\nf = 0.5\n'
+                           f'[noise]\ncolor = "{color}"\n[simulation]\nduration = 0.01\n')
+    model = design(cfg)
+    spectrum = noise_spectrum(cfg.noise)
+    passive = model.with_activity(np.zeros_like(model.C))
+    exact = np.sqrt(mean_square_height(passive, spectrum).value).max()
+    scale = passive_response_scale(model, spectrum, 0.0)
+    assert abs(scale / exact - 1) < 0.1, (scale, exact)
+    plan = RunPlan(cfg)
+    assert plan.threshold == pytest.approx(cfg.simulation.blowup_factor * scale, rel=1e-12)
+    assert plan.passive is None                       # no adaptation: no spectral RMS
+
+
+def test_threshold_scale_of_a_tone_is_its_peak_passive_response():
+    """Deterministic input: the scale is peak pressure x max_w,n |H_passive|, here
+    checked against tone responses on 4000 frequencies from 20 Hz to 40 kHz (a
+    different grid and route: the peak of |H| must be found within 10 %)."""
+    from timesim.solvers.freqdomain import tone_response
+    from timesim.timedomain.plan import passive_response_scale
+
+    cfg = load_config(text=f'[model]\nN = 200\n{STABLE}')
+    model = design(cfg)
+    passive = model.with_activity(np.zeros_like(model.C))
+    peak = max(tone_response(passive, f, 0.0).amplitude.max()
+               for f in np.geomspace(20.0, 4e4, 4000))
+    scale = passive_response_scale(model, None, np.sqrt(2) * 20e-6)
+    assert abs(scale / peak - 1) < 0.1, (scale, peak)

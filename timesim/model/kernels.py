@@ -20,7 +20,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from timesim.jit import jit
 from timesim.config.specs import KernelSpec
 
 
@@ -84,10 +83,11 @@ def kernel_terms(spec: KernelSpec, x: np.ndarray, w_pas: np.ndarray, xi: np.ndar
                        xi * w0 ** 2, xi * deriv)
 
 
-@jit(inline="always")
 def g_point(w, n, c, r, scale, dscale):
     """g~(x_n, w) for real or complex w; each term c / (r + i w) in real arithmetic
-    (numba's complex division is several times slower)."""
+    (numba's complex division is several times slower). The one source of the formula:
+    the frequency kernels jit it as a point function (n an index), and the NumPy
+    functions below call it on arrays (n = slice(None), w broadcasting against (n_bm,))."""
     s = 1j * w
     acc_re = 0.0
     acc_im = 0.0
@@ -95,69 +95,44 @@ def g_point(w, n, c, r, scale, dscale):
         d_re = r[j, n] + s.real
         d_im = s.imag
         q = c[j, n] / (d_re * d_re + d_im * d_im)
-        acc_re += q * d_re
-        acc_im -= q * d_im
-    return scale[n] * complex(acc_re, acc_im) - s * dscale[n]
+        acc_re = acc_re + q * d_re
+        acc_im = acc_im - q * d_im
+    return scale[n] * (acc_re + 1j * acc_im) - s * dscale[n]
 
 
-@jit(inline="always")
+def z_of_g(w, n, K, xi, C, g):
+    """Z(x_n, w) in 1/s^2 from g = g~(x_n, w) (point or array use as :func:`g_point`)."""
+    return K[n] - w * w + 1j * xi[n] * w + C[n] * g
+
+
 def z_point(w, n, K, xi, C, c, r, scale, dscale):
-    """Z(x_n, w) in 1/s^2."""
-    return K[n] - w * w + 1j * xi[n] * w + C[n] * g_point(w, n, c, r, scale, dscale)
+    """Z(x_n, w) in 1/s^2 (NumPy use; the frequency kernels jit their own from
+    :func:`z_of_g` and :func:`g_point`)."""
+    return z_of_g(w, n, K, xi, C, g_point(w, n, c, r, scale, dscale))
 
 
-@jit
-def _fill_g(omega, c, r, scale, dscale, out):
-    for i in range(omega.size):
-        for n in range(scale.size):
-            out[i, n] = g_point(omega[i], n, c, r, scale, dscale)
-
-
-@jit
-def _fill_g_at(omega, c, r, scale, dscale, out):
-    for i in range(omega.shape[0]):
-        for n in range(scale.size):
-            out[i, n] = g_point(omega[i, n], n, c, r, scale, dscale)
-
-
-@jit
-def _fill_z_at(omega, K, xi, C, c, r, scale, dscale, out):
-    for i in range(omega.shape[0]):
-        for n in range(K.size):
-            out[i, n] = z_point(omega[i, n], n, K, xi, C, c, r, scale, dscale)
-
-
-@jit
-def _fill_z(omega, K, xi, C, c, r, scale, dscale, out):
-    for i in range(omega.size):
-        for n in range(K.size):
-            out[i, n] = z_point(omega[i], n, K, xi, C, c, r, scale, dscale)
+_ALL = slice(None)
 
 
 def kernel_response(terms: KernelTerms, omega) -> np.ndarray:
     """g~(x_n, w) (1/s^3) for every BM point, shape (len(omega), n_bm)."""
-    omega = np.atleast_1d(np.asarray(omega, float))
-    out = np.empty((omega.size, terms.scale.size), complex)
-    _fill_g(omega, terms.c, terms.r, terms.scale, terms.dscale, out)
-    return out
+    w = np.atleast_1d(np.asarray(omega, float))[:, None]
+    g = g_point(w, _ALL, terms.c, terms.r, terms.scale, terms.dscale)
+    return np.broadcast_to(g, (w.shape[0], terms.scale.size)).astype(complex)
 
 
 def kernel_response_at(terms: KernelTerms, omega) -> np.ndarray:
     """g~(x_n, omega[..., n]) (1/s^3): frequencies per point, omega (n_bm,) or (k, n_bm)."""
     w = np.asarray(omega, float)
     shape = np.broadcast_shapes(w.shape, terms.scale.shape)
-    w2 = np.ascontiguousarray(np.broadcast_to(w, shape).reshape(-1, terms.scale.size))
-    out = np.empty(w2.shape, complex)
-    _fill_g_at(w2, terms.c, terms.r, terms.scale, terms.dscale, out)
-    return out.reshape(shape)
+    g = g_point(np.broadcast_to(w, shape), _ALL, terms.c, terms.r, terms.scale, terms.dscale)
+    return np.broadcast_to(g, shape).astype(complex)
 
 
 def impedance_at(K, xi, C, terms: KernelTerms, omega) -> np.ndarray:
     """Z(x_n, omega[i, n]) (1/s^2) for per-point frequencies omega of shape (k, n_bm)."""
-    w2 = np.ascontiguousarray(np.asarray(omega, float).reshape(-1, K.size))
-    out = np.empty(w2.shape, complex)
-    _fill_z_at(w2, K, xi, C, terms.c, terms.r, terms.scale, terms.dscale, out)
-    return out
+    w2 = np.asarray(omega, float).reshape(-1, K.size)
+    return z_point(w2, _ALL, K, xi, C, terms.c, terms.r, terms.scale, terms.dscale)
 
 
 def impulse_response(terms: KernelTerms, t) -> np.ndarray:
@@ -168,7 +143,6 @@ def impulse_response(terms: KernelTerms, t) -> np.ndarray:
 
 def impedance_grid(K, xi, C, terms: KernelTerms, omega) -> np.ndarray:
     """Z(x_n, w) (1/s^2), shape (len(omega), n_bm)."""
-    omega = np.atleast_1d(np.asarray(omega, float))
-    out = np.empty((omega.size, K.size), complex)
-    _fill_z(omega, K, xi, C, terms.c, terms.r, terms.scale, terms.dscale, out)
-    return out
+    w = np.atleast_1d(np.asarray(omega, float))[:, None]
+    z = z_point(w, _ALL, K, xi, C, terms.c, terms.r, terms.scale, terms.dscale)
+    return np.broadcast_to(z, (w.shape[0], K.size)).astype(complex)

@@ -27,8 +27,17 @@ import numpy as np
 from numba import prange
 
 from timesim.jit import jit, jit_parallel
-from timesim.model.kernels import g_point, z_point
+from timesim.model import kernels
 from timesim.model.noise import filter_gain2
+
+g_point = jit(inline="always")(kernels.g_point)
+z_of_g = jit(inline="always")(kernels.z_of_g)
+
+
+@jit(inline="always")
+def z_point(w, n, K, xi, C, c, r, scale, dscale):
+    """Z(x_n, w) (1/s^2): the formulas of :mod:`timesim.model.kernels`, jitted."""
+    return z_of_g(w, n, K, xi, C, g_point(w, n, c, r, scale, dscale))
 
 
 class FreqArgs(NamedTuple):

@@ -2,11 +2,11 @@
 adaptation, schedule in steps, blow-up threshold and the run file's layout."""
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
 
-from timesim.constants import TWO_PI
 
 from timesim.config.specs import Config
 
@@ -14,6 +14,7 @@ CHUNK_STEPS = 2048          # steps per kernel call at most
 STEP_RTOL = 1e-6            # a time is a whole number of steps within this (relative)
 MIN_CHECKPOINT_STEPS = 200  # fewer steps between checkpoints: writing dominates (warned)
 TRACE_NONE = "none"
+SCALE_GRID = 1200           # log-spaced frequencies of the passive response scale
 
 
 def _steps(value_s: float, dt: float, what: str, minimum: int = 1,
@@ -47,6 +48,28 @@ def stored_config(config: Config, stored: dict) -> Config:
     return replace(config, activity=replace(config.activity, path=None, profile=C0))
 
 
+def passive_response_scale(model, spectrum, peak_pressure: float) -> float:
+    """Largest passive (C = 0) response of the input (m), the blow-up threshold's scale:
+    the largest RMS height sqrt((1/pi) int_0^inf S |H_n|^2 dw) for the noise ``spectrum``
+    (None: no noise), and ``peak_pressure`` (Pa) x max |H_n(w)| for the deterministic
+    part, whichever is larger. One transfer-function sweep on SCALE_GRID log-spaced
+    frequencies from 1e-3 to 10 times the passive resonance range; the integral is the
+    trapezoid in log w, which resolves the peaks of the points of largest RMS but not
+    the sharp basal ones (docs/numerics.md, 11)."""
+    from timesim.solvers.freqdomain import transfer_function
+
+    passive = model.with_activity(np.zeros_like(model.C))
+    w = np.geomspace(1e-3 * float(np.min(passive.w_res)), 10.0 * float(np.max(passive.w_res)),
+                     SCALE_GRID)
+    H2 = np.abs(transfer_function(passive, w).h) ** 2
+    ref = math.sqrt(float(H2.max())) * peak_pressure
+    if spectrum is not None:
+        f = spectrum.density(w)[:, None] * H2 * w[:, None]
+        ms = (0.5 * np.diff(np.log(w))) @ (f[1:] + f[:-1]) / np.pi
+        ref = max(ref, math.sqrt(float(ms.max())))
+    return ref
+
+
 def stepper_threads(sim) -> int:
     """Threads requested from the stepper by ``[simulation] threads`` (0: all numba threads,
     i.e. NUMBA_NUM_THREADS, default the core count); run_segment further caps it at the
@@ -62,9 +85,9 @@ class RunPlan:
     Schedule in global steps (stored in the run file's attributes, so a resumed run
     keeps it): ``n_end``, ``n_burn``, ``n_batch``, ``n_rec`` (record interval),
     ``n_ckpt``, ``chunk`` (steps per kernel call at most), ``n_freeze`` (None: never).
-    ``threshold`` (m): |h| counted as blow-up; ``passive`` (m, (n_bm,)): passive RMS
-    height for the configured noise, or None; ``trace_idx``: BM indices n - 1 of the
-    traces, or None.
+    ``threshold`` (m): |h| counted as blow-up; ``passive`` (m, (n_bm,)): spectral passive
+    RMS height for the configured noise when the adaptation target needs it, else None;
+    ``trace_idx``: BM indices n - 1 of the traces, or None.
     """
 
     def __init__(self, config: Config, *, waveform=None, stored: dict | None = None,
@@ -86,10 +109,8 @@ class RunPlan:
         self.plan = make_input(config.input, config.noise, dt, waveform=waveform,
                                table=stored.get("input_table"))
         ad = config.adaptation
-        need_passive = (self.plan.has_noise and sim.max_height == 0) or \
-            (ad.enabled and ad.profile is None)
         self.passive = stored.get("passive_rms")
-        if self.passive is None and need_passive:
+        if self.passive is None and ad.enabled and ad.profile is None:
             from timesim.model.noise import noise_spectrum
             self.passive = passive_rms(model, self.plan.spectrum or
                                        noise_spectrum(config.noise))
@@ -124,16 +145,7 @@ class RunPlan:
         sim = self.cfg.simulation
         if sim.max_height > 0:
             return sim.max_height
-        ref = 0.0
-        if self.plan.has_noise:
-            ref = float(np.max(self.passive))
-        if self.cfg.input.type != "noise":
-            from timesim.solvers.freqdomain import transfer_function
-
-            passive = self.model.with_activity(np.zeros_like(self.model.C))
-            w = np.geomspace(TWO_PI * 1.0, 2.0 * float(np.max(self.model.w_pas)), 600)
-            gain = float(np.abs(transfer_function(passive, w).h).max())
-            ref = max(ref, gain * self.plan.peak_pressure())
+        ref = passive_response_scale(self.model, self.plan.spectrum, self.plan.peak_pressure())
         if self.adapt is not None:
             ref = max(ref, float(np.max(self.adapt.h0)))
         if not ref > 0:
