@@ -7,7 +7,6 @@ import warnings
 
 import numpy as np
 
-
 from timesim.config.specs import Config
 
 CHUNK_STEPS = 2048          # steps per kernel call at most
@@ -15,6 +14,7 @@ STEP_RTOL = 1e-6            # a time is a whole number of steps within this (rel
 MIN_CHECKPOINT_STEPS = 200  # fewer steps between checkpoints: writing dominates (warned)
 TRACE_NONE = "none"
 SCALE_GRID = 1200           # log-spaced frequencies of the passive response scale
+SCALE_BLOCK = 200           # of them per transfer-function call
 
 
 def _steps(value_s: float, dt: float, what: str, minimum: int = 1,
@@ -61,13 +61,16 @@ def passive_response_scale(model, spectrum, peak_pressure: float) -> float:
     passive = model.with_activity(np.zeros_like(model.C))
     w = np.geomspace(1e-3 * float(np.min(passive.w_res)), 10.0 * float(np.max(passive.w_res)),
                      SCALE_GRID)
-    H2 = np.abs(transfer_function(passive, w).h) ** 2
-    ref = math.sqrt(float(H2.max())) * peak_pressure
-    if spectrum is not None:
-        f = spectrum.density(w)[:, None] * H2 * w[:, None]
-        ms = (0.5 * np.diff(np.log(w))) @ (f[1:] + f[:-1]) / np.pi
-        ref = max(ref, math.sqrt(float(ms.max())))
-    return ref
+    weight = np.zeros(SCALE_GRID)                 # trapezoid weights in log w, times w
+    weight[1:] += 0.5 * np.diff(np.log(w))
+    weight[:-1] += 0.5 * np.diff(np.log(w))
+    weight *= w * (spectrum.density(w) if spectrum is not None else 0.0) / np.pi
+    gain2, ms = 0.0, np.zeros(model.x.size)
+    for i in range(0, SCALE_GRID, SCALE_BLOCK):   # blocks: memory O(SCALE_BLOCK N)
+        H2 = np.abs(transfer_function(passive, w[i:i + SCALE_BLOCK]).h) ** 2
+        gain2 = max(gain2, float(H2.max()))
+        ms += weight[i:i + SCALE_BLOCK] @ H2
+    return max(math.sqrt(gain2) * peak_pressure, math.sqrt(float(ms.max())))
 
 
 def stepper_threads(sim) -> int:
