@@ -83,21 +83,26 @@ def kernel_terms(spec: KernelSpec, x: np.ndarray, w_pas: np.ndarray, xi: np.ndar
                        xi * w0 ** 2, xi * deriv)
 
 
-def g_point(w, n, c, r, scale, dscale):
-    """g~(x_n, w) for real or complex w; each term c / (r + i w) in real arithmetic
-    (numba's complex division is several times slower). The one source of the formula:
-    the frequency kernels jit it as a point function (n an index), and the NumPy
-    functions below call it on arrays (n = slice(None), w broadcasting against (n_bm,))."""
-    s = 1j * w
+def g_parts(w, n, c, r, scale, dscale):
+    """(Re, Im) of g~(x_n, w) for real or complex w, in real arithmetic (numba's complex
+    division is several times slower). The one source of the formula: the frequency
+    kernels jit it as a point function (n an index), and the NumPy functions below call
+    it on arrays (n = slice(None), w broadcasting against (n_bm,))."""
+    d_im = w.real                         # i w = -Im w + i Re w
     acc_re = 0.0
     acc_im = 0.0
     for j in range(c.shape[0]):
-        d_re = r[j, n] + s.real
-        d_im = s.imag
+        d_re = r[j, n] - w.imag
         q = c[j, n] / (d_re * d_re + d_im * d_im)
         acc_re = acc_re + q * d_re
         acc_im = acc_im - q * d_im
-    return scale[n] * (acc_re + 1j * acc_im) - s * dscale[n]
+    return scale[n] * acc_re + w.imag * dscale[n], scale[n] * acc_im - w.real * dscale[n]
+
+
+def g_point(w, n, c, r, scale, dscale):
+    """g~(x_n, w) (1/s^3) from :func:`g_parts` (NumPy use)."""
+    re, im = g_parts(w, n, c, r, scale, dscale)
+    return re + 1j * im
 
 
 def z_of_g(w, n, K, xi, C, g):

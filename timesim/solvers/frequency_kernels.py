@@ -30,8 +30,15 @@ from timesim.jit import jit, jit_parallel
 from timesim.model import kernels
 from timesim.model.noise import filter_gain2
 
-g_point = jit(inline="always")(kernels.g_point)
+g_parts = jit(inline="always")(kernels.g_parts)
 z_of_g = jit(inline="always")(kernels.z_of_g)
+
+
+@jit(inline="always")
+def g_point(w, n, c, r, scale, dscale):
+    """g~(x_n, w) (1/s^3): :func:`timesim.model.kernels.g_parts`, jitted."""
+    re, im = g_parts(w, n, c, r, scale, dscale)
+    return complex(re, im)
 
 
 @jit(inline="always")
