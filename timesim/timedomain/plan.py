@@ -89,7 +89,8 @@ class RunPlan:
     keeps it): ``n_end``, ``n_burn``, ``n_batch``, ``n_rec`` (record interval),
     ``n_ckpt``, ``chunk`` (steps per kernel call at most), ``n_freeze`` (None: never).
     ``threshold`` (m): |h| counted as blow-up; ``passive`` (m, (n_bm,)): spectral passive
-    RMS height for the configured noise when the adaptation target needs it, else None;
+    RMS height for the configured noise, with adaptation under noise or a target relative
+    to it, else None;
     ``trace_idx``: BM indices n - 1 of the traces, or None.
     """
 
@@ -113,7 +114,7 @@ class RunPlan:
                                table=stored.get("input_table"))
         ad = config.adaptation
         self.passive = stored.get("passive_rms")
-        if self.passive is None and ad.enabled and ad.profile is None:
+        if self.passive is None and ad.enabled and (ad.profile is None or self.plan.has_noise):
             from timesim.model.noise import noise_spectrum
             self.passive = passive_rms(model, self.plan.spectrum or
                                        noise_spectrum(config.noise))
