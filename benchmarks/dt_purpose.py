@@ -79,11 +79,10 @@ def adapt_case(dt, a, C_star):
     cpu = time.process_time() - t0
     se = res.series
     ad = RunPlan(cfg).adapt
-    st_h0 = ad.h0
     ok = ad.active
-    r = res.mean_square[ok] / st_h0[ok] ** 2
+    r = res.mean_square[ok] / ad.h0[ok] ** 2
     r1 = batch_lag1(se["batch_mean_square"])
-    err = ar1_stderr(res.mean_square_stderr, r1)[ok] / st_h0[ok] ** 2
+    err = ar1_stderr(res.mean_square_stderr, r1)[ok] / ad.h0[ok] ** 2
     late = se["adapt_t"] >= a.burn_in
     C_late = se["C"][late]                             # (n_rec, N-1, M)
     n_pts = C_late.shape[1]
