@@ -2,11 +2,10 @@
 adaptation, schedule in steps, blow-up threshold and the run file's layout."""
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
-
-from timesim.constants import TWO_PI
 
 from timesim.config.specs import Config
 from timesim.resources import require_memory, size_text
@@ -18,6 +17,8 @@ CHUNK_WORK = 20_000_000
 STEP_RTOL = 1e-6            # a time is a whole number of steps within this (relative)
 MIN_CHECKPOINT_STEPS = 200  # fewer steps between checkpoints: writing dominates (warned)
 TRACE_NONE = "none"
+SCALE_GRID = 1200           # log-spaced frequencies of the passive response scale
+SCALE_BLOCK = 200           # of them per transfer-function call
 
 
 def _steps(value_s: float, dt: float, what: str, minimum: int = 1,
@@ -51,6 +52,31 @@ def stored_config(config: Config, stored: dict) -> Config:
     return replace(config, activity=replace(config.activity, path=None, profile=C0))
 
 
+def passive_response_scale(model, spectrum, peak_pressure: float) -> float:
+    """Largest passive (C = 0) response of the input (m), the blow-up threshold's scale:
+    the largest RMS height sqrt((1/pi) int_0^inf S |H_n|^2 dw) for the noise ``spectrum``
+    (None: no noise), and ``peak_pressure`` (Pa) x max |H_n(w)| for the deterministic
+    part, whichever is larger. One transfer-function sweep on SCALE_GRID log-spaced
+    frequencies from 1e-3 to 10 times the passive resonance range; the integral is the
+    trapezoid in log w, which resolves the peaks of the points of largest RMS but not
+    the sharp basal ones (docs/numerics.md, 11)."""
+    from timesim.solvers.freqdomain import transfer_function
+
+    passive = model.with_activity(np.zeros_like(model.C))
+    w = np.geomspace(1e-3 * float(np.min(passive.w_res)), 10.0 * float(np.max(passive.w_res)),
+                     SCALE_GRID)
+    weight = np.zeros(SCALE_GRID)                 # trapezoid weights in log w, times w
+    weight[1:] += 0.5 * np.diff(np.log(w))
+    weight[:-1] += 0.5 * np.diff(np.log(w))
+    weight *= w * (spectrum.density(w) if spectrum is not None else 0.0) / np.pi
+    gain2, ms = 0.0, np.zeros(model.x.size)
+    for i in range(0, SCALE_GRID, SCALE_BLOCK):   # blocks: memory O(SCALE_BLOCK N)
+        H2 = np.abs(transfer_function(passive, w[i:i + SCALE_BLOCK]).h) ** 2
+        gain2 = max(gain2, float(H2.max()))
+        ms += weight[i:i + SCALE_BLOCK] @ H2
+    return max(math.sqrt(gain2) * peak_pressure, math.sqrt(float(ms.max())))
+
+
 def stepper_threads(sim) -> int:
     """Threads requested from the stepper by ``[simulation] threads`` (0: all numba threads,
     i.e. NUMBA_NUM_THREADS, default the core count); run_segment further caps it at the
@@ -67,9 +93,9 @@ class RunPlan:
     keeps it): ``n_end``, ``n_burn``, ``n_batch``, ``n_rec`` (record interval),
     ``n_ckpt``, ``chunk`` (steps per kernel call at most), ``n_freeze`` (None: never).
     ``n_update``: steps between updates of C (adaptation only).
-    ``threshold`` (m): |h| counted as blow-up; ``passive`` (m, (n_bm,)): passive RMS
-    height for the configured noise, or None; ``trace_idx``: BM indices n - 1 of the
-    traces, or None.
+    ``threshold`` (m): |h| counted as blow-up; ``passive`` (m, (n_bm,)): spectral passive
+    RMS height for the configured noise, with adaptation under noise or a target relative
+    to it, else None; ``trace_idx``: BM indices n - 1 of the traces, or None.
     """
 
     def __init__(self, config: Config, *, waveform=None, stored: dict | None = None,
@@ -105,10 +131,8 @@ class RunPlan:
         config, sim, dt, model = self.cfg, self.cfg.simulation, self.dt, self.model
         stored = self._stored
         ad = config.adaptation
-        need_passive = (self.plan.has_noise and sim.max_height == 0) or \
-            (ad.enabled and ad.profile is None)
         self.passive = stored.get("passive_rms")
-        if self.passive is None and need_passive:
+        if self.passive is None and ad.enabled and (ad.profile is None or self.plan.has_noise):
             from timesim.model.noise import noise_spectrum
             self.passive = passive_rms(model, self.plan.spectrum or
                                        noise_spectrum(config.noise))
@@ -145,16 +169,7 @@ class RunPlan:
         sim = self.cfg.simulation
         if sim.max_height > 0:
             return sim.max_height
-        ref = 0.0
-        if self.plan.has_noise:
-            ref = float(np.max(self.passive))
-        if self.cfg.input.type != "noise":
-            from timesim.solvers.freqdomain import transfer_function
-
-            passive = self.model.with_activity(np.zeros_like(self.model.C))
-            w = np.geomspace(TWO_PI * 1.0, 2.0 * float(np.max(self.model.w_pas)), 600)
-            gain = float(np.abs(transfer_function(passive, w).h).max())
-            ref = max(ref, gain * self.plan.peak_pressure())
+        ref = passive_response_scale(self.model, self.plan.spectrum, self.plan.peak_pressure())
         if self.adapt is not None:
             ref = max(ref, float(np.max(self.adapt.h0)))
         if not ref > 0:
