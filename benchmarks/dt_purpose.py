@@ -78,7 +78,7 @@ def adapt_case(dt, a, C_star):
     res = run(cfg, None, progress=False)
     cpu = time.process_time() - t0
     se = res.series
-    ad = RunPlan(cfg).adapt
+    ad = RunPlan(cfg).prepare().adapt
     ok = ad.active
     r = res.mean_square[ok] / ad.h0[ok] ** 2
     r1 = batch_lag1(se["batch_mean_square"])

@@ -298,7 +298,7 @@ def test_threshold_scale_is_the_largest_passive_rms(kernel, color):
     exact = np.sqrt(mean_square_height(passive, spectrum).value).max()
     scale = passive_response_scale(model, spectrum, 0.0)
     assert abs(scale / exact - 1) < 0.1, (scale, exact)
-    plan = RunPlan(cfg)
+    plan = RunPlan(cfg).prepare()
     assert plan.threshold == pytest.approx(cfg.simulation.blowup_factor * scale, rel=1e-12)
     assert plan.passive is None                       # no adaptation: no spectral RMS
 

@@ -92,5 +92,7 @@ def test_a_second_sigint_gives_up_without_a_traceback(tmp_path, compiled):
     rc = p.wait(timeout=120)
     err = p.stderr.read().decode()
     assert "Traceback" not in err, err
-    assert rc == 128 + signal.SIGINT, err
+    # 130 from timesim, or killed by the second SIGINT itself when it arrives after the
+    # run has closed its file, while the interpreter is shutting down (a shell shows 130)
+    assert rc in (128 + signal.SIGINT, -signal.SIGINT), err
     assert info(out)["status"] == "interrupted"
