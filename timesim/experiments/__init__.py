@@ -39,6 +39,8 @@ KINDS: dict[str, str] = {
     "extended_vs_n": "timesim.experiments.eigenmodes:extended_vs_n",
     "kernel_variants": "timesim.experiments.eigenmodes:kernel_variants",
     "variant_modes": "timesim.experiments.eigenmodes:variant_modes",
+    "modes": "timesim.experiments.eigenmodes:modes_with_shapes",
+    "uncoupled_comparison": "timesim.experiments.uncoupled:uncoupled_comparison",
     "tone_profiles": "timesim.experiments.responses:tone_profiles",
     "rms_vs_activity": "timesim.experiments.responses:rms_vs_activity",
     "self_tuning": "timesim.experiments.responses:self_tuning",

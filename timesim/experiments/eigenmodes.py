@@ -6,7 +6,9 @@
   several N, localized modes vs the uncoupled ones as N and f change;
 * ``kernel_variants`` (Exp. 8): eigen verdict and analytic criterion per kernel;
 * ``variant_modes`` (Exp. 10): standard vs Talmadge passive terms, eigenvalues and
-  extended mode shapes.
+  extended mode shapes;
+* ``modes``: the dense modes with shapes of one model, as ``timesim modes --vectors``
+  writes them (any family; BM and TM shapes for Neely-Kim).
 
 Only existing solvers are called (timesim.solvers); this module
 chooses parameters and packs results.
@@ -122,7 +124,7 @@ def all_eigenvalues(config, options: Options, progress) -> ExperimentResult:
 
 # --------------------------------------------------------------------------- Exp. 7
 
-def _localized_deviation(model, lam_osc):
+def localized_deviation(model, lam_osc):
     """(localized modes, |Re lam - Re lam_u| (1/s)) for each localized mode and the
     uncoupled resonant eigenvalue lam_u nearest in Im."""
     from timesim.solvers.eigen import uncoupled_eigenvalues
@@ -168,7 +170,7 @@ def extended_vs_n(config, options: Options, progress) -> ExperimentResult:
             if n <= dense_max_n:
                 n_ext_dense[i, j] = modes(m).extended.size
             lam, complete[i, j] = resonance_poles(m, extended=fast.extended)
-            _, dev = _localized_deviation(m, lam)
+            _, dev = localized_deviation(m, lam)
             dev_median[i, j], dev_p90[i, j] = np.median(dev), np.quantile(dev, 0.9)
             unc_rate[i, j] = np.median(np.abs(local_growth(m)))
             done += 1
@@ -334,6 +336,18 @@ def variant_modes(config, options: Options, progress) -> ExperimentResult:
                "extended_hz": [(e.imag / TWO_PI).tolist() for e in out["ext"]],
                "max_growth_rate": out["growth"], "stable": out["stable"]}
     return ExperimentResult(datasets, {"labels": json.dumps(names)}, summary)
+
+
+def modes_with_shapes(config, options: Options, progress) -> ExperimentResult:
+    """The datasets and summary of ``timesim modes CONFIG --vectors`` (dense, with
+    shapes) as an experiment result; no options."""
+    from timesim.commands.modes import compute_modes
+
+    options.check_done()
+    progress(0, 1)
+    o = compute_modes(config, vectors=True)
+    progress(1, 1)
+    return ExperimentResult(o.datasets, dict(o.attrs), o.summary)
 
 
 def _nearest(values: np.ndarray, targets) -> np.ndarray:
