@@ -18,7 +18,9 @@ FILES = sorted((ROOT / "runs" / "experiments").glob("*.toml"))
 
 
 def test_every_kind_has_an_experiment_file():
-    used = {load_experiment(p).kind for p in FILES}
+    """In runs/experiments/ or among the paper's figures (runs/paper/)."""
+    paper = sorted((ROOT / "runs" / "paper").glob("*.toml"))
+    used = {load_experiment(p).kind for p in FILES + paper}
     assert set(KINDS) <= used, f"kinds without a runs/experiments file: {set(KINDS) - used}"
 
 

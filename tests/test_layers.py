@@ -12,6 +12,7 @@ Layers, lowest first (a module may import its own layer and the ones below):
     validation   the time domain against the spectral solvers
     commands     the service layer: config -> result object, sweeps
     experiments  the experiments, by topic
+    paper        the paper's figures: registry, build service, drawing, headline values
     cli          argument parsing and printing; nothing imports it
 
 Every import counts, also one inside a function. The test also refuses an import
@@ -27,7 +28,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "timesim"
 LAYERS = ("base", "config", "files", "model", "solvers", "timedomain", "validation",
-          "commands", "experiments", "cli")
+          "commands", "experiments", "paper", "cli")
 BASE = {"timesim", "timesim.version", "timesim.constants", "timesim.jit"}
 
 

@@ -147,6 +147,36 @@ def experiment(s: dict) -> str:
     return kv([(k, v) for k, v in s.items() if not isinstance(v, (list, np.ndarray))])
 
 
+def paper(s: dict) -> str:
+    """``timesim paper``: per figure, computed or redrawn, its files and headline values
+    (lists of more than six entries shortened to their length)."""
+    blocks = []
+    for fig, v in s.items():
+        how = (f"computed in {v['wall_s']:.1f} s" if v["computed"] else
+               f"redrawn from {v['data']} (computed earlier in {v['wall_s']:.1f} s)")
+        rows = [("figure", f"{fig}: {how}"), ("files", ", ".join(v["figures"]))]
+        if v["config_changed"]:
+            rows.append(("note", "the data file was computed from another config; "
+                         "--force recomputes it"))
+        skip = {"data", "figures", "computed", "quick", "wall_s", "draw_s", "config_changed"}
+        for k, x in v.items():
+            if k in skip:
+                continue
+            if isinstance(x, list) and x and isinstance(x[0], dict):
+                rows += [(f"{k}[{i}]", ", ".join(f"{a} {fmt(b)}" for a, b in c.items()))
+                         for i, c in enumerate(x)]
+            elif isinstance(x, list) and x and isinstance(x[0], list):
+                rows.append((k, ", ".join(":".join(fmt(e) for e in p) for p in x)))
+            elif isinstance(x, list) and len(x) > 6:
+                rows.append((k, f"[{len(x)} values]"))
+            elif isinstance(x, list):
+                rows.append((k, "[" + ", ".join(fmt(e) for e in x) + "]"))
+            else:
+                rows.append((k, x))
+        blocks.append(kv(rows))
+    return "\n\n".join(blocks)
+
+
 # --------------------------------------------------------------------------- time domain
 
 def run(s: dict) -> str:

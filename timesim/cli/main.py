@@ -21,6 +21,7 @@ from pathlib import Path
 
 import timesim.cli.format as fmt
 from timesim.commands.outcome import CommandError
+from timesim.paper import FIGURES as PAPER_FIGURES
 
 SWEEP_PASSTHROUGH = ("fast", "vectors", "tol", "freq", "level")
 RESULT_COMMANDS = ("modes", "spectrum", "tune", "tone")   # they write a result file (--out)
@@ -171,6 +172,15 @@ def cmd_experiment(args):
     return {"command": "experiment"} | summary, fmt.experiment(summary), 0
 
 
+def cmd_paper(args):
+    """``timesim paper``: (summary keyed by figure id, human table, exit status)."""
+    from timesim.paper.build import build_figures
+
+    s = build_figures(args.figures, quick=args.quick, force=args.force, out=args.out,
+                      progress=not args.json)
+    return s, fmt.paper(s), 0
+
+
 def cmd_sweep(args):
     """``timesim sweep``: (summary, human table, exit status)."""
     from timesim.commands.sweep import sweep_summary
@@ -271,6 +281,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grid size of the validation (default 40 quick, 200 full)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("paper", help="the paper's figures: data, PNG and PDF")
+    p.add_argument("figures", nargs="*", metavar="FIG",
+                   help="figure ids (default all): " + ", ".join(PAPER_FIGURES))
+    p.add_argument("--quick", action="store_true",
+                   help="the small-N variants (what CI runs), as FIG.quick.*")
+    p.add_argument("--force", action="store_true",
+                   help="recompute the data files even where they exist")
+    p.add_argument("--out", type=Path, default=Path("out/paper"), metavar="DIR",
+                   help="output folder (default out/paper)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object, keyed by figure id, on stdout")
+    p.set_defaults(func=cmd_paper)
 
     _add_sweep(sub)
     return parser

@@ -1,0 +1,60 @@
+"""The paper's figures: ``timesim paper [FIG ...]`` builds each from its experiment file
+``runs/paper/<fig>.toml`` (a kind of :data:`timesim.experiments.KINDS`) into
+``<fig>.h5``, then draws ``<fig>.png`` and ``<fig>.pdf`` from that file alone.
+
+:data:`FIGURES` maps a figure id to what the paper shows, the drawing function and
+the headline function (``"module:function"``, imported on use so that listing the
+ids loads neither matplotlib nor a solver). A headline function reads the data file
+(a :class:`timesim.files.results.Result`) and returns the figure's JSON values.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+CONFIGS = Path(__file__).resolve().parents[2] / "runs" / "paper"
+
+
+@dataclass(frozen=True)
+class PaperFigure:
+    """One figure of the paper: its panels (``what``), ``draw(result, path_stem) ->
+    [files]`` and ``headline(result) -> dict``, each as ``"module:function"``."""
+
+    what: str
+    draw: str
+    headline: str
+
+    def function(self, which: str) -> Callable:
+        """The ``draw`` or ``headline`` function, imported on use."""
+        module, name = getattr(self, which).split(":")
+        return getattr(importlib.import_module(module), name)
+
+
+def _fig(what: str, name: str) -> PaperFigure:
+    return PaperFigure(what, f"timesim.paper.draw:{name}",
+                       f"timesim.paper.headlines:{name}")
+
+
+FIGURES: dict[str, PaperFigure] = {
+    "fig2": _fig("A: oscillating eigenvalues, B: mode shapes, C: Xi_net(x, w)", "fig2"),
+    "a1": _fig("all 3N - 1 eigenvalues", "a1"),
+    "a2": _fig("extended modes vs N; eigenvalues at N = 30 and 100", "a2"),
+    "a3": _fig("localized vs uncoupled eigenvalues at N = 300, 1000, 4000",
+               "localized_vs_uncoupled"),
+    "a4": _fig("localized vs uncoupled eigenvalues at f = 0.01, 0.5, 0.99",
+               "localized_vs_uncoupled"),
+    "talmadge": _fig("eigenvalues and extended modes of the Talmadge variant", "talmadge"),
+    "neely_kim": _fig("Neely-Kim eigenvalues (log frequency), BM and TM shapes",
+                      "neely_kim"),
+}
+
+
+def check_ids(ids) -> list[str]:
+    """``ids`` (all figures when empty) in registry order; an unknown id is an error
+    naming the known ones."""
+    unknown = [i for i in ids if i not in FIGURES]
+    if unknown:
+        raise ValueError(f"unknown figure {unknown[0]!r}; known: {', '.join(FIGURES)}")
+    return [i for i in FIGURES if i in ids] if ids else list(FIGURES)
