@@ -178,10 +178,8 @@ def talmadge(result, stem) -> list[Path]:
     t = names.index("talmadge")
     x_mm = d["x"] * 1e3
     fig, ax = plt.subplots(1, 3, figsize=(16, 4.6))
-    _eigen_panel(ax[0], np.atleast_2d(d["extended"])[t], float(d["w_res_last"][t]),
-                 linthresh=0.1)
-    ax[0].plot(_finite(d["localized"][t]).real, _finite(d["localized"][t]).imag / TWO_PI,
-               ".", ms=3, color=LOCALIZED)
+    _eigen_panel(ax[0], np.concatenate([d["extended"][t], d["localized"][t]]),
+                 float(d["w_res_last"][t]), linthresh=0.1)
     for i, name in enumerate(names):
         if i != t:
             lam = _finite(np.concatenate([d["extended"][i], d["localized"][i]]))

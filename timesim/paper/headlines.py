@@ -90,8 +90,9 @@ def localized_vs_uncoupled(result) -> dict:
 
 
 def talmadge(result) -> dict:
-    """The Talmadge variant's extended modes and max growth, w_res_pas(L) (Hz) of both
-    variants, and the median growth rate of the localized modes above 1 kHz."""
+    """The Talmadge variant's extended modes, max growth, the unstable extended and
+    localized counts, w_res_pas(L) (Hz), and the median growth rate of the localized
+    modes above 1 kHz; the same of the other variants with their name as prefix."""
     names = json.loads(result.attrs["labels"])
     p = _config(result).model
     out = {}
@@ -103,6 +104,8 @@ def talmadge(result) -> dict:
         values = {"n_extended": int(ext.size), "extended_hz": (ext.imag / TWO_PI).tolist(),
                   "extended_growth_rate": ext.real.tolist(),
                   "max_growth_rate": float(np.atleast_1d(result["max_growth_rate"])[i]),
+                  "n_unstable_extended": int(np.count_nonzero(ext.real >= 0)),
+                  "n_unstable_localized": int(np.count_nonzero(loc.real >= 0)),
                   "w_res_pas_L_hz": w_L / TWO_PI,
                   "localized_above_1khz_median_growth_rate":
                       float(np.median(high.real)) if high.size else None}
