@@ -173,11 +173,11 @@ def cmd_experiment(args):
 
 
 def cmd_paper(args):
-    """``timesim paper``: (summary keyed by figure id, human table, exit status)."""
+    """``timesim paper`` (progress on stderr, also with --json): (summary keyed by
+    figure id, human table, exit status)."""
     from timesim.paper.build import build_figures
 
-    s = build_figures(args.figures, quick=args.quick, force=args.force, out=args.out,
-                      progress=not args.json)
+    s = build_figures(args.figures, quick=args.quick, force=args.force, out=args.out)
     return s, fmt.paper(s), 0
 
 
