@@ -26,14 +26,15 @@ def fig2(result) -> dict:
     one would be resonant (the passive place, extrapolated past L), the largest growth."""
     from timesim.model import design
 
+    cfg = _config(result)
     ext = np.atleast_1d(result["extended"])
-    place = float(design(_config(result)).place(ext[0].imag)) if ext.size else None
+    place = float(design(cfg).place(ext[0].imag)) if ext.size else None
     return {"n_extended": int(ext.size),
             "n_localized": int(np.atleast_1d(result["localized"]).size),
             "extended_hz": (ext.imag / TWO_PI).tolist(),
             "extended_growth_rate": ext.real.tolist(),
             "lowest_extended_place_m": place,
-            "L_m": _config(result).model.L,
+            "L_m": cfg.model.L,
             "max_growth_rate": float(result["max_growth_rate"])}
 
 
