@@ -30,7 +30,6 @@ statistics, blow-up); the run file: docs/files.md (Run files).
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass, field
 from pathlib import Path
 
