@@ -12,7 +12,7 @@ import numpy as np
 
 from timesim.files.runfile import DiskFullError
 from timesim.timedomain.plan import RunPlan
-from timesim.timedomain.progress import Progress, stop_on_signals
+from timesim.timedomain.progress import Progress, signals_deferred, stop_on_signals
 from timesim.timedomain.statistics import batch_statistics
 from timesim.constants import TWO_PI
 
@@ -242,8 +242,9 @@ class RunLoop:
             self._rewind()
             wall = time.perf_counter() - t0
             if isinstance(e, KeyboardInterrupt):
-                self.commit("interrupted", "KeyboardInterrupt (second signal) at t = "
-                            f"{self.state.step * r.dt:.6g} s", wall)
+                with signals_deferred():
+                    self.commit("interrupted", "KeyboardInterrupt (second signal) at t = "
+                                f"{self.state.step * r.dt:.6g} s", wall)
             elif isinstance(e, DiskFullError):    # from a row flush (commit marks itself)
                 self.w.mark("failed", e.strerror)
             else:
@@ -252,7 +253,8 @@ class RunLoop:
             raise
         bar.update(self.state.step)
         bar.close()
-        self.commit(status, message, time.perf_counter() - t0)
+        with signals_deferred():           # a signal now: after the final status is written
+            self.commit(status, message, time.perf_counter() - t0)
         wall = time.perf_counter() - t0      # the final commit (buffered rows) included
         return status, message, wall, flag[0]
 

@@ -129,6 +129,28 @@ def raise_interrupted(signum, frame):
 
 
 @contextmanager
+def signals_deferred():
+    """SIGINT/SIGTERM held until the block ends, then raised as :class:`Interrupted`
+    (main thread only; an ignored signal stays ignored): a file commit is not cut short,
+    so the status it writes is the one the file keeps."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got = []
+    old = {}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(s) is not signal.SIG_IGN:
+            old[s] = signal.signal(s, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if got:
+        raise Interrupted(got[0])
+
+
+@contextmanager
 def stop_on_signals(flag: list):
     """SIGINT/SIGTERM set flag[0] = signum instead of raising (main thread only)."""
     if threading.current_thread() is not threading.main_thread():
