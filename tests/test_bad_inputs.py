@@ -224,3 +224,20 @@ def test_a_scheduler_that_does_not_answer_leaves_no_file(tmp_path):
     assert p.returncode == 2, p.stderr
     assert "--scheduler 'tcp://127.0.0.1:9': cannot connect" in p.stderr, p.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_two_result_writers_on_one_new_path(tmp_path):
+    """Two `modes --out` started together on the same new path: both pass the check
+    before their work, one writes the file, the other is refused by name at the end."""
+    out = tmp_path / "m.h5"
+    argv = [sys.executable, "-m", "timesim.cli", "modes", QUICK, "--set", "model.N=150",
+            "--out", str(out)]
+    procs = [subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    assert sorted(rc for rc, _ in results) == [0, 2], results
+    loser = next(err for rc, err in results if rc == 2)
+    assert "m.h5" in loser and ("meanwhile" in loser or "exists" in loser), loser
+    from timesim.files.results import read_result
+    assert read_result(out).attrs["kind"] == "modes"
+    assert not list(tmp_path.glob(".*.tmp"))

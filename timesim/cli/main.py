@@ -40,7 +40,7 @@ def _finish(args, cfg, o):
         from timesim.files.results import resolved_config_text, write_result
 
         write_result(args.out, o.kind, cfg.text, o.datasets, attrs=o.attrs,
-                     config_resolved=resolved_config_text(cfg))
+                     config_resolved=resolved_config_text(cfg), overwrite=args.force)
         print(f"timesim: wrote {args.out}", file=sys.stderr)
     return o.summary, o.status
 

@@ -103,20 +103,24 @@ def resolved_config_text(config) -> str:
 
 def write_result(path, kind: str, config_text: str,
                  datasets: Mapping[str, tuple], *, attrs: Mapping | None = None,
-                 config_resolved: str | None = None) -> Path:
-    """Create (overwrite) the HDF5 file ``path`` with the layout of the module doc.
+                 config_resolved: str | None = None, overwrite: bool = True) -> Path:
+    """Create the HDF5 file ``path`` with the layout of the module doc, replacing an
+    existing one only with ``overwrite`` (else ValueError, also when another process
+    created it meanwhile).
 
     ``datasets`` maps a name to ``(data, units)`` or ``(data, units, description)``;
     ``attrs`` holds scalar metadata (str, number, bool; None is stored as "none").
     """
     import h5py
 
+    from timesim.files.runfile import publish
+
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with h5py.File(tmp, "w") as f:
             _fill(f, kind, config_text, datasets, attrs, config_resolved)
-        os.replace(tmp, path)
+        publish(tmp, path, overwrite)
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -125,9 +125,9 @@ def ensure_space(path: Path, nbytes: int) -> None:
                             f"`timesim resume {path}`")
 
 
-def _publish(tmp: Path, path: Path, overwrite: bool) -> None:
+def publish(tmp: Path, path: Path, overwrite: bool) -> None:
     """Rename the finished ``tmp`` to ``path``; without ``overwrite`` atomically only if
-    ``path`` does not exist (a hard link), so of two runs started together on one new
+    ``path`` does not exist (a hard link), so of two writers started together on one new
     path exactly one gets it."""
     if overwrite:
         os.replace(tmp, path)
@@ -250,7 +250,7 @@ class RunWriter:
             for name, rows in (initial or {}).items():
                 w.append(name, rows)
             w.checkpoint(first, "running", "")
-            _publish(tmp, path, overwrite)
+            publish(tmp, path, overwrite)
             w.path = path
         except BaseException:
             f.close()
