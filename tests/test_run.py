@@ -317,3 +317,21 @@ def test_threshold_scale_of_a_tone_is_its_peak_passive_response():
                for f in np.geomspace(20.0, 4e4, 4000))
     scale = passive_response_scale(model, None, np.sqrt(2) * 20e-6)
     assert abs(scale / peak - 1) < 0.1, (scale, peak)
+
+
+def test_run_progress_without_a_terminal_prints_its_size_first_and_final_line_once(tmp_path):
+    """Without a terminal: the job's size (memory, file) first, the final line once."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cfg = Path(__file__).resolve().parents[1] / "runs" / "run_white.toml"
+    p = subprocess.run([sys.executable, "-m", "timesim.cli", "run", str(cfg), "--out",
+                        str(tmp_path / "r.h5"), "--set", "model.N=30", "--set",
+                        "simulation.duration=0.6"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith("timesim run: ")]
+    assert "N = 30, 4 member(s), 60000 steps" in lines[0] and "memory ~" in lines[0]
+    assert "file +" in lines[0]
+    assert sum("t = 0.6 / 0.6 model-s" in ln for ln in lines) == 1, p.stderr
+    assert "\r" not in p.stderr

@@ -30,6 +30,7 @@ class Progress:
         self.dt, self.n_end, self.k0 = dt, n_end, k0
         self.t0 = time.perf_counter()
         self.last_line = self.t0
+        self.last_k = None
         self.bar = None
         self.label = label
         if self.on and self.cb is None and sys.stderr.isatty():
@@ -56,8 +57,9 @@ class Progress:
             self.bar.n = round(k * self.dt, 9)
             self.bar.set_postfix_str(f"{rate:.3g} model-s/wall-s", refresh=False)
             self.bar.refresh()
-        elif now - self.last_line >= PROGRESS_LINE_S or k >= self.n_end:
-            self.last_line = now
+        elif (now - self.last_line >= PROGRESS_LINE_S or k >= self.n_end) and \
+                k != self.last_k:                          # the final line once
+            self.last_line, self.last_k = now, k
             eta = (self.n_end - k) * self.dt / rate if rate > 0 else float("nan")
             print(f"{self.label}: t = {k * self.dt:.6g} / {self.n_end * self.dt:.6g} model-s, "
                   f"wall {wall:.0f} s, ETA {eta:.0f} s, {rate:.3g} model-s/wall-s",
