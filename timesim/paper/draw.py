@@ -61,6 +61,18 @@ def _eigen_panel(ax, lam, split, unc=None, *, linthresh=1.0, label=""):
     ax.legend(fontsize=7, loc="upper left")
 
 
+def _shape_panel(ax, x_mm, shapes, lam, colours, labels):
+    """Mode shapes h (max |h| = 1) stacked 2.2 apart: Re h solid, |h| dashed, each
+    labelled with its frequency and growth rate; shapes that are not finite skipped."""
+    for k, (h, lk, c, name) in enumerate(zip(shapes, lam, colours, labels)):
+        if not np.all(np.isfinite(h)):
+            continue
+        ax.plot(x_mm, h.real + 2.2 * k, lw=0.8, color=c)
+        ax.plot(x_mm, np.abs(h) + 2.2 * k, lw=0.5, ls="--", color=c)
+        ax.text(x_mm[0], 2.2 * k + 1.2, f"{name}{lk.imag / TWO_PI:.4g} Hz, Re λ = "
+                f"{lk.real:.3g} 1/s", fontsize=7)
+
+
 def fig2(result, stem) -> list[Path]:
     """Fig. 2: (A) eigenvalues, (B) mode shapes, (C) Xi_net(x, w) with w_res dashed."""
     from matplotlib import colors
@@ -74,14 +86,10 @@ def fig2(result, stem) -> list[Path]:
                  float(d["w_res_last"]), d["uncoupled"])
     ax[0].set_title("A: oscillating eigenvalues (dotted: w_res(x_{N-1}))")
     a = ax[1]
-    for i, (h, lam, e) in enumerate(zip(np.atleast_2d(d["shapes"]),
-                                        np.atleast_1d(d["shape_eigenvalues"]),
-                                        np.atleast_1d(d["shape_extended"]))):
-        color = EXTENDED if e else LOCALIZED
-        a.plot(x_mm, h.real + 2.2 * i, lw=0.8, color=color)
-        a.plot(x_mm, np.abs(h) + 2.2 * i, lw=0.5, ls="--", color=color)
-        a.text(x_mm[0], 2.2 * i + 1.2, f"{'extended' if e else 'localized'} "
-               f"{lam.imag / TWO_PI:.4g} Hz, Re λ = {lam.real:.3g} 1/s", fontsize=7)
+    ext = np.atleast_1d(d["shape_extended"])
+    _shape_panel(a, x_mm, np.atleast_2d(d["shapes"]), np.atleast_1d(d["shape_eigenvalues"]),
+                 [EXTENDED if e else LOCALIZED for e in ext],
+                 ["extended " if e else "localized " for e in ext])
     a.set_xlabel("x (mm)")
     a.set_ylabel("Re h (solid), |h| (dashed); max |h| = 1, offset")
     a.set_title("B: eigenvectors")
@@ -188,13 +196,9 @@ def talmadge(result, stem) -> list[Path]:
     ax[0].legend(fontsize=7, loc="upper left")
     ax[0].set_title("eigenvalues, Talmadge variant")
     a = ax[1]
-    for k, h in enumerate(d["extended_shapes"][t]):
-        if np.all(np.isfinite(h)):
-            lam = d["extended"][t][k]
-            a.plot(x_mm, h.real + 2.2 * k, color=EXTENDED, lw=0.8)
-            a.plot(x_mm, np.abs(h) + 2.2 * k, color=EXTENDED, lw=0.5, ls="--")
-            a.text(x_mm[0], 2.2 * k + 1.2, f"{lam.imag / TWO_PI:.3g} Hz, Re λ = "
-                   f"{lam.real:.3g} 1/s", fontsize=7)
+    shapes = d["extended_shapes"][t]
+    _shape_panel(a, x_mm, shapes, d["extended"][t][:len(shapes)], [EXTENDED] * len(shapes),
+                 [""] * len(shapes))
     a.set_xlabel("x (mm)")
     a.set_ylabel("Re h (solid), |h| (dashed), offset")
     a.set_title("lowest extended modes, Talmadge variant")
