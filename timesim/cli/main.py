@@ -351,8 +351,10 @@ def main(argv=None) -> int:
     sys.unraisablehook = _redeliver_interrupts
     try:
         return _main(argv)
-    except KeyboardInterrupt as e:
-        signum = getattr(e, "signum", signal.SIGINT)
+    except BaseException as e:
+        signum = _interrupt_in(e)
+        if signum is None:
+            raise
         print(f"timesim: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
         return 128 + signum
     finally:
@@ -360,6 +362,16 @@ def main(argv=None) -> int:
         for s, h in old.items():
             if h is not None:
                 signal.signal(s, h)
+
+
+def _interrupt_in(e: BaseException):
+    """The signal number if ``e`` is an interrupt, or was caused by one (a C extension
+    interrupted while it loads reports an ImportError); else None."""
+    while e is not None:
+        if isinstance(e, KeyboardInterrupt):
+            return getattr(e, "signum", signal.SIGINT)
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def _redeliver_interrupts(unraisable):
